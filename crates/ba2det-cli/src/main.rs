@@ -1,0 +1,48 @@
+//! `ba2det-cli`: the ba2det command line.
+//!
+//! Each subcommand parses its arguments, loads its config and calls one library function; no pipeline logic
+//! lives here.
+
+mod detect;
+mod eval;
+mod reconstruct;
+mod synth;
+
+use clap::{Parser, Subcommand};
+
+/// ba2det: monocular 3D object detection learned from videos with 2D boxes only.
+#[derive(Parser, Debug)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate a synthetic driving-video dataset in the KITTI tracking layout.
+    Synth(synth::Args),
+    /// Score predicted labels against ground truth (KITTI and Waymo-style metrics).
+    Eval(eval::Args),
+    /// Reconstruct videos with structure-from-motion and global bundle adjustment.
+    Reconstruct(reconstruct::Args),
+    /// Run a trained detector on images, folders or KITTI sequences.
+    Detect(detect::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match cli.cmd {
+        Command::Synth(args) => synth::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Reconstruct(args) => reconstruct::run(args),
+        Command::Detect(args) => detect::run(args),
+    }
+}

@@ -1,0 +1,485 @@
+//! The KITTI tracking folder layout as a whole.
+//!
+//! ```text
+//! ROOT/
+//!   image_02/SSSS/NNNNNN.png   frames of sequence SSSS (the file number is the frame index)
+//!   label_02/SSSS.txt          tracking labels (optional: a video without labels loads with none)
+//!   calib/SSSS.txt             calibration (required)
+//!   poses/SSSS.txt             camera-to-world poses, one per frame index from 0 (optional) …
+//!   oxts/SSSS.txt              … or GPS/IMU packets converted to such poses (used when poses/ has none)
+//!   meta/SSSS.json             optional per-track facts (SequenceMeta)
+//! ```
+//!
+//! The image size is read from the header of the first image of a sequence; a sequence without images is an
+//! error naming its folder (no default size is guessed: KITTI sequences differ, 1224–1242 × 370–376).
+//! Frames may be a subset of the indices the labels mention (the shared test data holds 3 frames of 0001).
+
+use std::path::{Path, PathBuf};
+
+use ba2det_geom::{PinholeCamera, WorldFromCamera};
+
+use super::{SequenceMeta, TrackedObject, TrackingCalib};
+use crate::DatasetError;
+
+/// Image extensions a frame may have (the workspace decodes PNG only).
+const IMAGE_EXTENSIONS: [&str; 1] = ["png"];
+
+/// One frame of a sequence.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Frame {
+    /// Frame index (the number in the file name).
+    pub index: u32,
+    /// The image file.
+    pub image_path: PathBuf,
+}
+
+/// One loaded sequence: frames, calibration, labels and, when available, ego poses and meta data.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    /// Sequence name (`SSSS`).
+    pub name: String,
+    /// The `image_02` camera, sized by the first image.
+    pub camera: PinholeCamera,
+    /// The full calibration.
+    pub calib: TrackingCalib,
+    /// Frames, sorted by index.
+    pub frames: Vec<Frame>,
+    /// All label lines, in file order.
+    pub labels: Vec<TrackedObject>,
+    /// Camera poses (`poses[i]` is the pose of frame index `i`), from `poses/` or else `oxts/`.
+    pub poses: Option<Vec<WorldFromCamera>>,
+    /// `meta/SSSS.json`, when present.
+    pub meta: Option<SequenceMeta>,
+}
+
+impl Sequence {
+    /// The labels of frame `index`, in file order.
+    pub fn labels_in_frame(&self, index: u32) -> Vec<&TrackedObject> {
+        self.labels.iter().filter(|l| l.frame == index).collect()
+    }
+
+    /// The pose of frame `index`, when poses are known for it.
+    pub fn pose(&self, index: u32) -> Option<&WorldFromCamera> {
+        self.poses.as_ref()?.get(index as usize)
+    }
+}
+
+/// A KITTI tracking dataset folder (see the module docs).
+#[derive(Debug, Clone)]
+pub struct TrackingDataset {
+    root: PathBuf,
+    names: Vec<String>,
+}
+
+impl TrackingDataset {
+    /// Opens `root` and lists its sequences: the stems of `label_02/*.txt` and the folders `image_02/*/`.
+    ///
+    /// # Errors
+    /// [`DatasetError::Io`] when `root` or one of those folders cannot be listed; [`DatasetError::Invalid`] when
+    /// no sequence is found.
+    pub fn open(root: &Path) -> Result<Self, DatasetError> {
+        if !root.is_dir() {
+            return Err(DatasetError::invalid(
+                root,
+                "not a folder (expected a KITTI tracking layout)",
+            ));
+        }
+        let mut names = Vec::new();
+        let labels = root.join("label_02");
+        if labels.is_dir() {
+            for entry in list_dir(&labels)? {
+                if entry.is_file() && entry.extension().is_some_and(|e| e == "txt") {
+                    names.extend(entry.file_stem().and_then(|s| s.to_str()).map(str::to_owned));
+                }
+            }
+        }
+        let images = root.join("image_02");
+        if images.is_dir() {
+            for entry in list_dir(&images)? {
+                if entry.is_dir() {
+                    names.extend(entry.file_name().and_then(|s| s.to_str()).map(str::to_owned));
+                }
+            }
+        }
+        names.sort();
+        names.dedup();
+        if names.is_empty() {
+            return Err(DatasetError::invalid(
+                root,
+                "no sequence found: no label_02/*.txt and no image_02/*/ folder",
+            ));
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            names,
+        })
+    }
+
+    /// The dataset folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Sequence names, sorted.
+    pub fn sequence_names(&self) -> Vec<String> {
+        self.names.clone()
+    }
+
+    /// The path of `folder/name.ext` in this dataset (for example `("label_02", "0001", "txt")`).
+    pub fn file(&self, folder: &str, name: &str, ext: &str) -> PathBuf {
+        self.root.join(folder).join(format!("{name}.{ext}"))
+    }
+
+    /// The image folder of sequence `name`.
+    pub fn image_dir(&self, name: &str) -> PathBuf {
+        self.root.join("image_02").join(name)
+    }
+
+    /// Loads sequence `name` (see the module docs for what is required).
+    ///
+    /// # Errors
+    /// [`DatasetError::Invalid`] for an unknown name, a missing or empty image folder, a missing calibration, an
+    /// image whose file name is not a frame number, or a P2 that is not `K [I | t]`; [`DatasetError::Image`]
+    /// when the first image's header cannot be read; the readers' errors for malformed files.
+    pub fn load_sequence(&self, name: &str) -> Result<Sequence, DatasetError> {
+        if !self.names.iter().any(|n| n == name) {
+            return Err(DatasetError::invalid(
+                &self.root,
+                format!("no sequence {name:?}; known: {}", self.names.join(", ")),
+            ));
+        }
+        let calib_path = self.file("calib", name, "txt");
+        if !calib_path.is_file() {
+            return Err(DatasetError::invalid(
+                &calib_path,
+                format!("sequence {name} has no calibration file"),
+            ));
+        }
+        let calib = super::read_calib(&calib_path)?;
+        let frames = list_frames(&self.image_dir(name))?;
+        let first = frames
+            .first()
+            .map(|f| f.image_path.as_path())
+            .unwrap_or(Path::new(""));
+        let (width, height) = image::image_dimensions(first).map_err(|e| DatasetError::Image {
+            path: first.into(),
+            source: e,
+        })?;
+        let camera = calib
+            .camera(width, height)
+            .map_err(|e| DatasetError::invalid(&calib_path, e.to_string()))?;
+        let label_path = self.file("label_02", name, "txt");
+        let labels = if label_path.is_file() {
+            super::read_tracking_labels(&label_path)?
+        } else {
+            Vec::new()
+        };
+        let poses_path = self.file("poses", name, "txt");
+        let oxts_path = self.file("oxts", name, "txt");
+        let poses = if poses_path.is_file() {
+            Some(super::read_poses(&poses_path)?)
+        } else if oxts_path.is_file() {
+            Some(super::poses_from_oxts(&super::read_oxts(&oxts_path)?, &calib))
+        } else {
+            None
+        };
+        let meta_path = self.file("meta", name, "json");
+        let meta = if meta_path.is_file() {
+            Some(crate::io::read_json(&meta_path)?)
+        } else {
+            None
+        };
+        Ok(Sequence {
+            name: name.to_owned(),
+            camera,
+            calib,
+            frames,
+            labels,
+            poses,
+            meta,
+        })
+    }
+}
+
+/// The entries of a folder, sorted.
+fn list_dir(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
+    let mut entries = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| DatasetError::io(dir, e))? {
+        entries.push(entry.map_err(|e| DatasetError::io(dir, e))?.path());
+    }
+    entries.sort();
+    Ok(entries)
+}
+
+/// The frames of an image folder (`NNNNNN.png`), sorted by index; an error when there are none.
+///
+/// # Errors
+/// [`DatasetError::Invalid`] naming the folder when it is missing or holds no image, or naming an image whose
+/// stem is not a frame number; [`DatasetError::Io`] when it cannot be listed.
+pub fn list_frames(dir: &Path) -> Result<Vec<Frame>, DatasetError> {
+    if !dir.is_dir() {
+        return Err(DatasetError::invalid(
+            dir,
+            "image folder missing (the image size is read from the first image)",
+        ));
+    }
+    let mut frames = Vec::new();
+    for path in list_dir(dir)? {
+        let is_image = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| IMAGE_EXTENSIONS.contains(&e.to_ascii_lowercase().as_str()));
+        if !path.is_file() || !is_image {
+            continue;
+        }
+        let index = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.parse::<u32>().ok())
+            .ok_or_else(|| {
+                DatasetError::invalid(
+                    &path,
+                    "image file name is not a frame number (expected NNNNNN.png)",
+                )
+            })?;
+        frames.push(Frame {
+            index,
+            image_path: path,
+        });
+    }
+    if frames.is_empty() {
+        return Err(DatasetError::invalid(
+            dir,
+            "image folder holds no PNG image (the image size is read from the first image)",
+        ));
+    }
+    frames.sort_by_key(|f| f.index);
+    if let Some(pair) = frames.windows(2).find(|w| w[0].index == w[1].index) {
+        return Err(DatasetError::invalid(
+            dir,
+            format!(
+                "two images for frame {}: {:?} and {:?}",
+                pair[0].index, pair[0].image_path, pair[1].image_path
+            ),
+        ));
+    }
+    Ok(frames)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::kitti::{KittiObject, ObjectClass, TrackMeta};
+    use ba2det_geom::{Box2d, Intrinsics};
+    use nalgebra::Vector3;
+
+    const DATA: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../shared/data/kitti-tracking-labels"
+    );
+
+    /// The camera of the tiny test layout.
+    pub(crate) fn tiny_camera() -> PinholeCamera {
+        let mut camera = PinholeCamera::new(
+            Intrinsics {
+                fx: 50.0,
+                fy: 50.0,
+                cx: 15.5,
+                cy: 9.5,
+            },
+            32,
+            20,
+        );
+        camera.offset = Vector3::new(0.06, 0.0, 0.0);
+        camera
+    }
+
+    /// Writes a 3-frame sequence `0007` (frames 0–2, 32×20 images) with labels, poses and meta into `root`.
+    pub(crate) fn write_tiny_layout(root: &Path) -> Vec<TrackedObject> {
+        let image = image::RgbImage::from_fn(32, 20, |x, y| image::Rgb([x as u8 * 8, y as u8 * 12, 99]));
+        for i in 0..3 {
+            crate::io::write_png_atomic(&root.join(format!("image_02/0007/{i:06}.png")), &image).unwrap();
+        }
+        let labels: Vec<TrackedObject> = (0..3)
+            .map(|i| TrackedObject {
+                frame: i,
+                track_id: 4,
+                object: KittiObject::new_2d(ObjectClass::Car, Box2d::new(2.0 + i as f64, 3.0, 12.0, 15.0)),
+            })
+            .collect();
+        crate::kitti::write_tracking_labels(&root.join("label_02/0007.txt"), &labels).unwrap();
+        crate::kitti::write_calib(
+            &root.join("calib/0007.txt"),
+            &TrackingCalib::from_camera(&tiny_camera()),
+        )
+        .unwrap();
+        let poses: Vec<WorldFromCamera> = (0..3)
+            .map(|i| {
+                WorldFromCamera::from_parts(nalgebra::Rotation3::identity(), Vector3::new(0.0, 0.0, i as f64))
+            })
+            .collect();
+        crate::kitti::write_poses(&root.join("poses/0007.txt"), &poses).unwrap();
+        let meta = SequenceMeta {
+            tracks: vec![TrackMeta {
+                track_id: 4,
+                class: ObjectClass::Car,
+                moving: true,
+            }],
+        };
+        crate::io::write_json_atomic(&root.join("meta/0007.json"), &meta).unwrap();
+        labels
+    }
+
+    #[test]
+    fn tiny_layout_loads_with_everything() {
+        let dir = tempfile::tempdir().unwrap();
+        let labels = write_tiny_layout(dir.path());
+        let dataset = TrackingDataset::open(dir.path()).unwrap();
+        assert_eq!(dataset.sequence_names(), vec!["0007".to_owned()]);
+        let seq = dataset.load_sequence("0007").unwrap();
+        assert_eq!((seq.camera.width, seq.camera.height), (32, 20));
+        assert_eq!(seq.camera.intrinsics, tiny_camera().intrinsics);
+        assert!(
+            (seq.camera.offset - tiny_camera().offset).norm() < 1e-12,
+            "{:?}",
+            seq.camera.offset
+        );
+        assert_eq!(
+            seq.frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+            vec![0, 1, 2]
+        );
+        assert_eq!(seq.labels, labels);
+        assert_eq!(seq.labels_in_frame(1), vec![&labels[1]]);
+        assert!(seq.labels_in_frame(9).is_empty());
+        let poses = seq.poses.as_ref().unwrap();
+        assert_eq!(poses.len(), 3);
+        assert!((seq.pose(2).unwrap().translation().z - 2.0).abs() < 1e-12);
+        assert_eq!(seq.meta.as_ref().unwrap().is_moving(4), Some(true));
+    }
+
+    #[test]
+    fn oxts_are_used_when_there_is_no_pose_file() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        std::fs::remove_file(dir.path().join("poses/0007.txt")).unwrap();
+        let dataset = TrackingDataset::open(dir.path()).unwrap();
+        assert!(dataset.load_sequence("0007").unwrap().poses.is_none());
+        let packets: Vec<_> = (0..3)
+            .map(|i| {
+                let lat = 49.0 + (i as f64 / crate::kitti::oxts::EARTH_RADIUS).to_degrees();
+                crate::kitti::OxtsPacket::at(lat, 8.4, 110.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2)
+            })
+            .collect();
+        crate::kitti::oxts::write_oxts(&dir.path().join("oxts/0007.txt"), &packets).unwrap();
+        let seq = dataset.load_sequence("0007").unwrap();
+        let t = seq.pose(2).unwrap().translation();
+        assert!((t - Vector3::new(0.0, 0.0, 2.0)).norm() < 1e-4, "{t}");
+    }
+
+    #[test]
+    fn missing_pieces_give_errors_naming_them() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(
+            TrackingDataset::open(dir.path())
+                .unwrap_err()
+                .to_string()
+                .contains("no sequence found")
+        );
+        write_tiny_layout(dir.path());
+        let dataset = TrackingDataset::open(dir.path()).unwrap();
+        let err = dataset.load_sequence("0008").unwrap_err();
+        assert!(
+            err.to_string().contains("no sequence \"0008\"; known: 0007"),
+            "{err}"
+        );
+
+        std::fs::write(dir.path().join("image_02/0007/notes.png"), b"x").unwrap();
+        let err = dataset.load_sequence("0007").unwrap_err();
+        assert!(
+            err.to_string().contains("notes.png") && err.to_string().contains("frame number"),
+            "{err}"
+        );
+        std::fs::remove_file(dir.path().join("image_02/0007/notes.png")).unwrap();
+
+        std::fs::write(dir.path().join("image_02/0007/000000.png"), b"not a png").unwrap();
+        let err = dataset.load_sequence("0007").unwrap_err();
+        assert!(
+            matches!(err, DatasetError::Image { .. }) && err.to_string().contains("000000.png"),
+            "{err}"
+        );
+
+        std::fs::remove_dir_all(dir.path().join("image_02")).unwrap();
+        let err = dataset.load_sequence("0007").unwrap_err();
+        assert!(
+            err.to_string().contains("image_02/0007") && err.to_string().contains("missing"),
+            "{err}"
+        );
+
+        std::fs::remove_file(dir.path().join("calib/0007.txt")).unwrap();
+        let err = dataset.load_sequence("0007").unwrap_err();
+        assert!(err.to_string().contains("calib/0007.txt"), "{err}");
+    }
+
+    #[test]
+    fn malformed_label_file_fails_the_load_with_its_line() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        let path = dir.path().join("label_02/0007.txt");
+        let text = std::fs::read_to_string(&path).unwrap().replacen("Car", "Kar", 2);
+        std::fs::write(&path, text).unwrap();
+        let err = TrackingDataset::open(dir.path())
+            .unwrap()
+            .load_sequence("0007")
+            .unwrap_err();
+        assert!(
+            matches!(&err, DatasetError::Parse { line: 1, field, .. } if field == "type"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn shared_kitti_sequence_0001_loads_its_three_frames() {
+        let root = Path::new(DATA);
+        if !root.is_dir() {
+            eprintln!("skipped: {} is absent", root.display());
+            return;
+        }
+        let dataset = TrackingDataset::open(root).unwrap();
+        let names = dataset.sequence_names();
+        assert_eq!(names.len(), 21, "{names:?}");
+        let seq = dataset.load_sequence("0001").unwrap();
+        assert_eq!((seq.camera.width, seq.camera.height), (1242, 375));
+        assert_eq!(
+            seq.frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+            vec![10, 15, 20]
+        );
+        assert_eq!(seq.labels_in_frame(10).len(), 16);
+        assert_eq!(
+            seq.labels_in_frame(10)
+                .iter()
+                .filter(|o| o.object.class == ObjectClass::Car)
+                .count(),
+            9
+        );
+        assert!(seq.poses.is_none() && seq.meta.is_none());
+        // Every labelled 3D box in frame 10 projects inside (or across the edge of) the image, near its 2D box.
+        for label in seq.labels_in_frame(10) {
+            let Some(box3d) = label.object.box3d() else {
+                continue;
+            };
+            let projected = box3d.project_to_image(&seq.camera).unwrap();
+            let iou = projected.iou(&label.object.bbox);
+            assert!(
+                iou > 0.5,
+                "track {}: projected {projected:?} vs label {:?}: IoU {iou:.3}",
+                label.track_id,
+                label.object.bbox
+            );
+        }
+        let seq16 = dataset.load_sequence("0016").unwrap();
+        assert_eq!((seq16.camera.width, seq16.camera.height), (1224, 370));
+        // Sequence 0000 has labels but no images here: the loader says which folder is missing.
+        let err = dataset.load_sequence("0000").unwrap_err();
+        assert!(err.to_string().contains("image_02/0000"), "{err}");
+    }
+}

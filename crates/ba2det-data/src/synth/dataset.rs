@@ -1,0 +1,215 @@
+//! Writing a generated dataset in the KITTI tracking layout.
+//!
+//! ```text
+//! DIR/synth.json                      the SynthConfig (seed included) that made the dataset
+//! DIR/image_02/SSSS/NNNNNN.png        frames
+//! DIR/label_02/SSSS.txt               KITTI tracking labels: 2D boxes of visible pixels + 3D boxes + track ids
+//! DIR/calib/SSSS.txt                  KITTI tracking calibration (P2 = K [I | 0])
+//! DIR/poses/SSSS.txt                  WorldFromCamera per frame (world = camera of frame 0, y down)
+//! DIR/meta/SSSS.json                  per-track `moving` flag
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use image::ImageEncoder;
+use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+use rayon::prelude::*;
+
+use ba2det_geom::PinholeCamera;
+
+use crate::DatasetError;
+use crate::io::{write_atomic, write_json_atomic};
+use crate::kitti::{SequenceMeta, TrackingCalib, calib, poses, tracking};
+
+use super::SynthError;
+use super::config::SynthConfig;
+use super::frame::SequenceGenerator;
+
+/// Frames rendered and encoded together (bounds memory; the order of files stays the frame order).
+const BATCH: usize = 8;
+/// Folders of the dataset that the generator owns and clears before writing.
+const OWNED_FOLDERS: [&str; 5] = ["image_02", "label_02", "calib", "poses", "meta"];
+
+/// Progress of [`generate_dataset`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    /// Frames written so far (all sequences).
+    pub frames_done: usize,
+    /// Frames to write in all.
+    pub frames_total: usize,
+}
+
+/// What was written for one sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceSummary {
+    /// Sequence name (`SSSS`).
+    pub name: String,
+    /// Frames.
+    pub frames: usize,
+    /// Label lines.
+    pub labels: usize,
+    /// Tracks with at least one label.
+    pub tracks: usize,
+    /// Of those, moving ones.
+    pub moving_tracks: usize,
+    /// Whether this is the stop sequence.
+    pub stop: bool,
+}
+
+/// What [`generate_dataset`] wrote, and how fast.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSummary {
+    /// Dataset root.
+    pub root: PathBuf,
+    /// Per sequence.
+    pub sequences: Vec<SequenceSummary>,
+    /// Frames written.
+    pub frames: usize,
+    /// Wall time, seconds (rendering, encoding and writing).
+    pub seconds: f64,
+}
+
+impl DatasetSummary {
+    /// Frames written per second of wall time.
+    pub fn frames_per_second(&self) -> f64 {
+        if self.seconds > 0.0 {
+            self.frames as f64 / self.seconds
+        } else {
+            0.0
+        }
+    }
+}
+
+/// The KITTI tracking calibration of a synthetic camera: `P2 = K [I | 0]` (the synthetic camera is the reference
+/// camera), the other fields as [`TrackingCalib::from_camera`] makes them.
+pub fn synth_calib(camera: &PinholeCamera) -> TrackingCalib {
+    TrackingCalib::from_camera(camera)
+}
+
+fn encode_png(image: &image::RgbImage, path: &Path) -> Result<Vec<u8>, DatasetError> {
+    let mut bytes = Vec::new();
+    PngEncoder::new_with_quality(&mut bytes, CompressionType::Fast, FilterType::Sub)
+        .write_image(
+            image.as_raw(),
+            image.width(),
+            image.height(),
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| DatasetError::Image {
+            path: path.into(),
+            source: e,
+        })?;
+    Ok(bytes)
+}
+
+/// Prepares `root`: creates it, or — if it already holds a synthetic dataset (`synth.json`) — removes the
+/// folders this generator writes, so no frame of an earlier, longer run survives.
+fn prepare_root(root: &Path) -> Result<(), SynthError> {
+    if root.exists() {
+        let mut entries = std::fs::read_dir(root).map_err(|e| DatasetError::io(root, e))?;
+        let empty = entries.next().is_none();
+        if !empty {
+            if !root.join("synth.json").is_file() {
+                return Err(SynthError::OutputFolder {
+                    path: root.into(),
+                    reason:
+                        "exists, is not empty and holds no synth.json; refusing to write a dataset into it"
+                            .into(),
+                });
+            }
+            for folder in OWNED_FOLDERS {
+                let p = root.join(folder);
+                if p.exists() {
+                    std::fs::remove_dir_all(&p).map_err(|e| DatasetError::io(&p, e))?;
+                }
+            }
+        }
+    }
+    std::fs::create_dir_all(root).map_err(|e| DatasetError::io(root, e))?;
+    Ok(())
+}
+
+/// Generates the dataset described by `config` under `root` and reports progress after every batch of frames.
+///
+/// # Errors
+/// [`SynthError::InvalidConfig`] for a bad config, [`SynthError::OutputFolder`] when `root` is a non-empty folder
+/// that is not a synthetic dataset, [`SynthError::Dataset`] when a file cannot be written.
+pub fn generate_dataset(
+    config: &SynthConfig,
+    root: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<DatasetSummary, SynthError> {
+    config.validate()?;
+    let start = Instant::now();
+    prepare_root(root)?;
+    write_json_atomic(&root.join("synth.json"), config)?;
+    let frames_total = config.total_sequences() * config.frames;
+    let mut frames_done = 0;
+    let mut sequences = Vec::new();
+    for index in 0..config.total_sequences() {
+        let generator = SequenceGenerator::new(config, index)?;
+        let name = generator.name();
+        let image_dir = root.join("image_02").join(&name);
+        let mut labels = Vec::new();
+        let mut frame = 0;
+        while frame < generator.frames() {
+            let end = (frame + BATCH).min(generator.frames());
+            let batch: Vec<Result<_, SynthError>> = (frame..end)
+                .into_par_iter()
+                .map(|i| {
+                    let rendered = generator.render_frame(i)?;
+                    let path = image_dir.join(format!("{i:06}.png"));
+                    let png = encode_png(&rendered.image, &path)?;
+                    Ok((path, png, rendered.tracked_objects()))
+                })
+                .collect();
+            for item in batch {
+                let (path, png, objects) = item?;
+                write_atomic(&path, &png)?;
+                labels.extend(objects);
+            }
+            frames_done += end - frame;
+            frame = end;
+            progress(Progress {
+                frames_done,
+                frames_total,
+            });
+        }
+        let camera = generator.camera();
+        tracking::write_tracking_labels(&root.join("label_02").join(format!("{name}.txt")), &labels)?;
+        calib::write_calib(
+            &root.join("calib").join(format!("{name}.txt")),
+            &synth_calib(camera),
+        )?;
+        let poses: Vec<_> = (0..generator.frames())
+            .map(|i| generator.world_from_camera(i))
+            .collect();
+        poses::write_poses(&root.join("poses").join(format!("{name}.txt")), &poses)?;
+        let mut labelled: Vec<i64> = labels.iter().map(|l| l.track_id).collect();
+        labelled.sort_unstable();
+        labelled.dedup();
+        let tracks: Vec<_> = generator
+            .tracks()
+            .into_iter()
+            .filter(|t| labelled.binary_search(&t.track_id).is_ok())
+            .map(|t| t.meta())
+            .collect();
+        let meta = SequenceMeta { tracks };
+        write_json_atomic(&root.join("meta").join(format!("{name}.json")), &meta)?;
+        sequences.push(SequenceSummary {
+            name,
+            frames: generator.frames(),
+            labels: labels.len(),
+            tracks: meta.tracks.len(),
+            moving_tracks: meta.tracks.iter().filter(|t| t.moving).count(),
+            stop: config.is_stop_sequence(index),
+        });
+    }
+    Ok(DatasetSummary {
+        root: root.into(),
+        sequences,
+        frames: frames_done,
+        seconds: start.elapsed().as_secs_f64(),
+    })
+}

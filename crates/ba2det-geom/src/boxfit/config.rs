@@ -1,0 +1,118 @@
+//! Settings of box fitting: the rectangle search, class priors and the completeness criterion.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::Dimensions;
+
+/// How the bird's-eye-view rectangle is chosen among the orientations searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RectangleCriterion {
+    /// The rectangle of least area around the points: right when the whole outline is seen.
+    MinArea,
+    /// L-shape search: the orientation whose rectangle edges the points hug most closely (the closeness criterion
+    /// of Zhang et al., "Efficient L-shape fitting for vehicle detection using laser scanners", 2017); right also
+    /// when only two faces (or one) of a car are seen.
+    Closeness,
+}
+
+/// The plausible sizes of one class, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ClassPrior {
+    /// Typical size, used to complete the unseen side of an incomplete cluster.
+    pub mean: Dimensions,
+    /// Smallest plausible size.
+    pub min: Dimensions,
+    /// Largest plausible size.
+    pub max: Dimensions,
+}
+
+/// Size priors by class (KITTI `type` string).
+pub type ClassPriors = BTreeMap<String, ClassPrior>;
+
+/// When a cluster counts as complete: its extent observed rather than guessed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CompletenessConfig {
+    /// Minimum span of the bearings from the object to the cameras that saw it, degrees.
+    pub min_view_span_deg: f64,
+    /// Minimum number of points.
+    pub min_points: usize,
+    /// Both observed bird's-eye-view extents must reach this fraction of the class prior's minimum size.
+    pub min_extent_fraction: f64,
+}
+
+impl Default for CompletenessConfig {
+    /// 30° of viewing directions, ≥ 30 points, both sides ≥ 80 % of the prior minimum: tuned on the synthetic
+    /// scenes of [`crate::cluster::synthetic`] (seeds 1–3), where it keeps the fitted boxes of complete static cars
+    /// within 50 m at BEV AP@0.5 ≥ 0.8.
+    fn default() -> Self {
+        Self {
+            min_view_span_deg: 30.0,
+            min_points: 30,
+            min_extent_fraction: 0.8,
+        }
+    }
+}
+
+/// Settings of [`super::fit_box`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BoxFitConfig {
+    /// Rectangle criterion.
+    pub criterion: RectangleCriterion,
+    /// Step of the orientation search, degrees.
+    pub angle_step_deg: f64,
+    /// Fraction of points ignored at each end of an extent (robustness to stray points).
+    pub extent_quantile: f64,
+    /// Distances below this count as this in the closeness criterion, metres (about the point noise).
+    pub closeness_floor: f64,
+    /// The box top is at this quantile of the points' heights from the top, fraction.
+    pub top_quantile: f64,
+    /// Size priors per class; classes not listed get no 3D box.
+    pub priors: ClassPriors,
+    /// Completeness criterion.
+    pub completeness: CompletenessConfig,
+}
+
+impl Default for BoxFitConfig {
+    /// Closeness criterion on a 1° grid, 2 % trimmed extents, 0.1 m floor (SfM noise σ ≈ 5–10 cm), box top at the
+    /// 3 % height quantile; priors from the KITTI training-label statistics (mean size per class, min / max about
+    /// the 1st / 99th percentiles).
+    fn default() -> Self {
+        let prior = |mean: [f64; 3], min: [f64; 3], max: [f64; 3]| ClassPrior {
+            mean: Dimensions::new(mean[0], mean[1], mean[2]),
+            min: Dimensions::new(min[0], min[1], min[2]),
+            max: Dimensions::new(max[0], max[1], max[2]),
+        };
+        let priors = [
+            ("Car", prior([1.53, 1.63, 3.88], [1.3, 1.4, 3.2], [2.0, 2.0, 5.2])),
+            ("Van", prior([2.21, 1.90, 5.08], [1.7, 1.6, 4.0], [2.8, 2.3, 6.2])),
+            (
+                "Truck",
+                prior([3.25, 2.59, 10.1], [2.4, 2.0, 5.0], [4.2, 3.0, 17.0]),
+            ),
+            (
+                "Pedestrian",
+                prior([1.76, 0.66, 0.84], [1.3, 0.4, 0.3], [2.0, 1.0, 1.2]),
+            ),
+            (
+                "Cyclist",
+                prior([1.74, 0.60, 1.76], [1.3, 0.4, 1.2], [2.0, 1.0, 2.2]),
+            ),
+        ]
+        .into_iter()
+        .map(|(c, p)| (c.to_string(), p))
+        .collect();
+        Self {
+            criterion: RectangleCriterion::Closeness,
+            angle_step_deg: 1.0,
+            extent_quantile: 0.02,
+            closeness_floor: 0.1,
+            top_quantile: 0.03,
+            priors,
+            completeness: CompletenessConfig::default(),
+        }
+    }
+}

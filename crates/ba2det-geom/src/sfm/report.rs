@@ -1,0 +1,147 @@
+//! What a reconstruction returns: the model, or a typed reason why there is none; and its statistics.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Reconstruction;
+
+/// Why a sequence was not reconstructed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
+pub enum SkipReason {
+    /// Fewer frames than the minimum.
+    #[error("{frames} frame(s), need at least {need}")]
+    TooFewFrames {
+        /// Frames given.
+        frames: usize,
+        /// Minimum.
+        need: usize,
+    },
+    /// Too few trackable features.
+    #[error("frame {frame} has {tracks} live track(s), need {need}")]
+    TooFewFeatures {
+        /// The frame where tracking fell below the minimum.
+        frame: usize,
+        /// Live tracks there.
+        tracks: usize,
+        /// Minimum.
+        need: usize,
+    },
+    /// The camera does not move (enough): no pair of frames has the parallax to initialise, or the given poses
+    /// travel less than the minimum.
+    #[error("no ego-motion: {detail}")]
+    NoEgoMotion {
+        /// The measured motion, in words and numbers.
+        detail: String,
+    },
+    /// The given-poses mode was asked for but a frame has no pose.
+    #[error("pose mode `given` but frame {frame} has no ego pose")]
+    MissingPoses {
+        /// First frame without a pose.
+        frame: usize,
+    },
+    /// The image sequence could not be processed (wrong sizes, …).
+    #[error("invalid input: {detail}")]
+    InvalidInput {
+        /// What was wrong.
+        detail: String,
+    },
+}
+
+/// Where tracking was lost; frames from `frame` on are left unregistered.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LostTrack {
+    /// First frame that could not be registered.
+    pub frame: usize,
+    /// Its inlier 2D–3D matches.
+    pub inliers: usize,
+    /// Its 2D–3D candidates.
+    pub candidates: usize,
+}
+
+/// Wall-clock time per stage, seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// KLT tracking and the frame-to-frame essential check.
+    pub tracking_s: f64,
+    /// Two-view initialisation.
+    pub initialisation_s: f64,
+    /// Incremental registration, triangulation and windowed BA.
+    pub registration_s: f64,
+    /// Global bundle adjustment (both passes).
+    pub global_ba_s: f64,
+    /// Triangulation of box tracks and the dynamic test.
+    pub dynamics_s: f64,
+    /// Ground plane and metric scale.
+    pub ground_s: f64,
+}
+
+impl StageTimes {
+    /// Sum of the stages.
+    pub fn total_s(&self) -> f64 {
+        self.tracking_s
+            + self.initialisation_s
+            + self.registration_s
+            + self.global_ba_s
+            + self.dynamics_s
+            + self.ground_s
+    }
+}
+
+/// Figures of one reconstruction.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SfmStats {
+    /// Frames given.
+    pub frames: usize,
+    /// Frames with a pose.
+    pub registered: usize,
+    /// Tracks with at least two pixels.
+    pub tracks: usize,
+    /// Points in the output.
+    pub points: usize,
+    /// Of which static (not ground).
+    pub static_points: usize,
+    /// Of which on the ground plane.
+    pub ground_points: usize,
+    /// Of which flagged dynamic.
+    pub dynamic_points: usize,
+    /// Observations of the output points.
+    pub observations: usize,
+    /// Reprojection RMSE over the observations of static and ground points, pixels.
+    pub reprojection_rmse_px: f64,
+    /// Iterations of the global bundle adjustments.
+    pub global_ba_iterations: usize,
+    /// Windowed bundle adjustments run.
+    pub window_ba_runs: usize,
+    /// The initial pair (estimate mode).
+    pub initial_pair: Option<(usize, usize)>,
+    /// Where tracking was lost, if it was.
+    pub lost: Option<LostTrack>,
+    /// Scale applied from the camera height (estimate mode): metres per reconstruction unit.
+    pub scale_factor: Option<f64>,
+    /// Frames that contributed road candidates to the ground fit.
+    pub ground_fits: usize,
+    /// Camera height over the road fitted in the camera frame (all frames pooled), in reconstruction units
+    /// before scaling.
+    pub frame_height_median: Option<f64>,
+    /// Camera height over the fitted global plane after scaling, metres (median over registered frames).
+    pub camera_height_m: Option<f64>,
+    /// Time per stage.
+    pub times: StageTimes,
+}
+
+/// A reconstruction and its figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SfmResult {
+    /// The model.
+    pub reconstruction: Reconstruction,
+    /// Its figures.
+    pub stats: SfmStats,
+}
+
+/// The answer for one sequence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum SfmOutcome {
+    /// Reconstructed (possibly with frames left unregistered, see [`SfmStats::lost`]).
+    Reconstructed(Box<SfmResult>),
+    /// Not reconstructed, and why.
+    Skipped(SkipReason),
+}

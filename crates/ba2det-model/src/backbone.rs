@@ -1,0 +1,210 @@
+//! The ResNet-like backbone: a stride-2 stem and stages of residual basic blocks, each stage halving the
+//! resolution. It returns every stage's features so the neck can aggregate them.
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d, Relu};
+use burn::prelude::*;
+
+use crate::config::BackboneConfig;
+
+/// A 3×3 (or 1×1) convolution, batch norm and optional ReLU.
+#[derive(Config, Debug)]
+pub struct ConvBnConfig {
+    /// Input channels.
+    pub channels_in: usize,
+    /// Output channels.
+    pub channels_out: usize,
+    /// Square kernel size (odd).
+    #[config(default = 3)]
+    pub kernel: usize,
+    /// Stride.
+    #[config(default = 1)]
+    pub stride: usize,
+    /// Whether a ReLU follows the normalisation.
+    #[config(default = true)]
+    pub relu: bool,
+    /// Batch-norm momentum.
+    #[config(default = 0.1)]
+    pub momentum: f64,
+}
+
+impl ConvBnConfig {
+    /// Builds the block.
+    ///
+    /// # Panics
+    /// If the kernel size is even (the padding would shift the features).
+    pub fn init(&self, device: &Device) -> ConvBn {
+        assert!(
+            self.kernel % 2 == 1,
+            "ConvBnConfig: kernel size must be odd, got {}",
+            self.kernel
+        );
+        let pad = self.kernel / 2;
+        ConvBn {
+            conv: Conv2dConfig::new([self.channels_in, self.channels_out], [self.kernel, self.kernel])
+                .with_stride([self.stride, self.stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_bias(false)
+                .init(device),
+            norm: BatchNormConfig::new(self.channels_out)
+                .with_momentum(self.momentum)
+                .init(device),
+            relu: self.relu,
+            activation: Relu::new(),
+        }
+    }
+}
+
+/// Convolution + batch norm (+ ReLU).
+#[derive(Module, Debug)]
+pub struct ConvBn {
+    conv: Conv2d,
+    norm: BatchNorm,
+    #[module(skip)]
+    relu: bool,
+    activation: Relu,
+}
+
+impl ConvBn {
+    /// # Shapes
+    /// - input `[batch, channels_in, H, W]`
+    /// - output `[batch, channels_out, H / stride, W / stride]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let x = self.norm.forward(self.conv.forward(x)); // [batch, channels_out, H/stride, W/stride]
+        if self.relu { self.activation.forward(x) } else { x }
+    }
+}
+
+/// A residual basic block (two 3×3 convolutions), with a 1×1 projection when the shape changes.
+#[derive(Config, Debug)]
+pub struct BasicBlockConfig {
+    /// Input channels.
+    pub channels_in: usize,
+    /// Output channels.
+    pub channels_out: usize,
+    /// Stride of the first convolution (1 or 2).
+    #[config(default = 1)]
+    pub stride: usize,
+    /// Batch-norm momentum.
+    #[config(default = 0.1)]
+    pub momentum: f64,
+}
+
+impl BasicBlockConfig {
+    /// Builds the block.
+    pub fn init(&self, device: &Device) -> BasicBlock {
+        let conv = |cin, stride, relu| {
+            ConvBnConfig::new(cin, self.channels_out)
+                .with_stride(stride)
+                .with_relu(relu)
+                .with_momentum(self.momentum)
+                .init(device)
+        };
+        let projection = (self.stride != 1 || self.channels_in != self.channels_out).then(|| {
+            ConvBnConfig::new(self.channels_in, self.channels_out)
+                .with_kernel(1)
+                .with_stride(self.stride)
+                .with_relu(false)
+                .with_momentum(self.momentum)
+                .init(device)
+        });
+        BasicBlock {
+            first: conv(self.channels_in, self.stride, true),
+            second: conv(self.channels_out, 1, false),
+            projection,
+            activation: Relu::new(),
+        }
+    }
+}
+
+/// Residual basic block.
+#[derive(Module, Debug)]
+pub struct BasicBlock {
+    first: ConvBn,
+    second: ConvBn,
+    projection: Option<ConvBn>,
+    activation: Relu,
+}
+
+impl BasicBlock {
+    /// # Shapes
+    /// - input `[batch, channels_in, H, W]`
+    /// - output `[batch, channels_out, H / stride, W / stride]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let shortcut = match &self.projection {
+            Some(p) => p.forward(x.clone()), // [batch, channels_out, H/stride, W/stride]
+            None => x.clone(),
+        };
+        let y = self.second.forward(self.first.forward(x)); // [batch, channels_out, H/stride, W/stride]
+        self.activation.forward(y + shortcut)
+    }
+}
+
+impl BackboneConfig {
+    /// Builds the backbone.
+    ///
+    /// # Panics
+    /// If `stage_channels` and `blocks_per_stage` differ in length or are empty (checked by
+    /// [`crate::DetectorConfig::validate`]).
+    pub fn init(&self, momentum: f64, device: &Device) -> Backbone {
+        assert!(
+            !self.stage_channels.is_empty() && self.stage_channels.len() == self.blocks_per_stage.len(),
+            "BackboneConfig: stage_channels {:?} and blocks_per_stage {:?} must be non-empty and of equal length",
+            self.stage_channels,
+            self.blocks_per_stage
+        );
+        let stem = ConvBnConfig::new(3, self.stem_channels)
+            .with_stride(2)
+            .with_momentum(momentum)
+            .init(device);
+        let mut stages = Vec::new();
+        let mut cin = self.stem_channels;
+        for (&cout, &blocks) in self.stage_channels.iter().zip(&self.blocks_per_stage) {
+            let mut stage = Vec::new();
+            for b in 0..blocks {
+                let stride = if b == 0 { 2 } else { 1 };
+                stage.push(
+                    BasicBlockConfig::new(cin, cout)
+                        .with_stride(stride)
+                        .with_momentum(momentum)
+                        .init(device),
+                );
+                cin = cout;
+            }
+            stages.push(Stage { blocks: stage });
+        }
+        Backbone { stem, stages }
+    }
+}
+
+/// One resolution stage: its blocks in order.
+#[derive(Module, Debug)]
+pub struct Stage {
+    blocks: Vec<BasicBlock>,
+}
+
+/// The backbone network.
+#[derive(Module, Debug)]
+pub struct Backbone {
+    stem: ConvBn,
+    stages: Vec<Stage>,
+}
+
+impl Backbone {
+    /// Features of every stage, shallowest first.
+    ///
+    /// # Shapes
+    /// - input `[batch, 3, H, W]`
+    /// - output `i`: `[batch, stage_channels[i], H / 2^(i+2), W / 2^(i+2)]`
+    pub fn forward(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
+        let mut x = self.stem.forward(images); // [batch, stem_channels, H/2, W/2]
+        let mut features = Vec::with_capacity(self.stages.len());
+        for stage in &self.stages {
+            for block in &stage.blocks {
+                x = block.forward(x); // [batch, c_i, H/2^(i+2), W/2^(i+2)] after the first block
+            }
+            features.push(x.clone());
+        }
+        features
+    }
+}

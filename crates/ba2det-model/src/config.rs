@@ -1,0 +1,279 @@
+//! The detector's configuration: network sizes, classes with their size priors, and loss weights.
+//!
+//! A [`DetectorConfig`] is saved beside every checkpoint (`model.json`), so a checkpoint folder alone is enough
+//! to rebuild the network and decode its outputs.
+
+use serde::{Deserialize, Serialize};
+
+use crate::ModelError;
+
+/// One detected class and its mean 3D size, the prior the dimension head predicts a log-residual to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClassSpec {
+    /// Class name as KITTI writes it (`Car`, `Pedestrian`, …).
+    pub name: String,
+    /// Mean (height, width, length) in metres.
+    pub prior_hwl: [f64; 3],
+}
+
+impl ClassSpec {
+    /// KITTI's Car with its mean size over the KITTI tracking training labels (1.53, 1.63, 3.88 m).
+    pub fn car() -> Self {
+        Self {
+            name: "Car".into(),
+            prior_hwl: [1.53, 1.63, 3.88],
+        }
+    }
+}
+
+/// The ResNet-like backbone: a stride-2 stem, then stages that each halve the resolution.
+///
+/// With `n` stages the deepest features are at stride `2^(n+1)`; the neck brings them back to stride 4.
+///
+/// `Default`: 16-channel stem, stages of 32/64/128 channels with one block each (~0.3 M parameters), sized so
+/// that the CPU benchmark trains on 2 cores.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BackboneConfig {
+    /// Channels of the stride-2 stem convolution.
+    pub stem_channels: usize,
+    /// Output channels of each stage (stage `i` has stride `2^(i+2)`).
+    pub stage_channels: Vec<usize>,
+    /// Residual basic blocks in each stage (same length as `stage_channels`).
+    pub blocks_per_stage: Vec<usize>,
+}
+
+impl Default for BackboneConfig {
+    fn default() -> Self {
+        Self {
+            stem_channels: 16,
+            stage_channels: vec![32, 64, 128],
+            blocks_per_stage: vec![1, 1, 1],
+        }
+    }
+}
+
+impl BackboneConfig {
+    /// The stride of the deepest stage.
+    pub fn total_stride(&self) -> usize {
+        1 << (self.stage_channels.len() + 1)
+    }
+}
+
+/// Weights of the loss terms in [`crate::DetectionLoss::total`].
+///
+/// `Default`: MonoFlex-like weights, with the 2D side distances (in stride units, so numerically large) and
+/// depth (metres) scaled down so every term starts within a factor of a few of the heatmap loss.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LossWeights {
+    /// Focal loss on the class heatmap.
+    pub heatmap: f64,
+    /// L1 on the 2D box side distances (in output-stride units).
+    pub box2d: f64,
+    /// L1 on the sub-cell offset to the projected 3D centre.
+    pub offset: f64,
+    /// Laplacian (uncertainty-weighted L1) loss on depth, metres.
+    pub depth: f64,
+    /// L1 on the log-ratio of dimensions to the class prior.
+    pub dimensions: f64,
+    /// Multi-bin orientation loss (bin cross-entropy + residual L1 on sin/cos).
+    pub orientation: f64,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        Self {
+            heatmap: 1.0,
+            box2d: 0.2,
+            offset: 1.0,
+            depth: 0.5,
+            dimensions: 1.0,
+            orientation: 1.0,
+        }
+    }
+}
+
+/// Configuration of the whole detector: input size, classes, backbone, neck, heads and losses.
+///
+/// Defaults are the CPU benchmark size (384×128 input, a 3-stage backbone of ~0.4 M parameters) that trains
+/// on 2 cores; [`DetectorConfig::dla34_sized`] is the GPU size. Missing TOML/JSON fields take these defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectorConfig {
+    /// Network input width in pixels (images are resized to it); a multiple of the backbone's total stride.
+    pub input_width: usize,
+    /// Network input height in pixels; a multiple of the backbone's total stride.
+    pub input_height: usize,
+    /// Detected classes, one heatmap channel each.
+    pub classes: Vec<ClassSpec>,
+    /// Backbone sizes.
+    pub backbone: BackboneConfig,
+    /// Channels of the stride-4 aggregated feature map.
+    pub neck_channels: usize,
+    /// Hidden channels of each head.
+    pub head_channels: usize,
+    /// Reference depth in metres: the depth head predicts `ln(depth / depth_reference)`.
+    pub depth_reference: f64,
+    /// Most objects per image taken into the regression targets (the rest only paint the heatmap).
+    pub max_objects: usize,
+    /// Momentum of the batch-norm running statistics.
+    pub batch_norm_momentum: f64,
+    /// Loss weights.
+    pub loss_weights: LossWeights,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            input_width: 384,
+            input_height: 128,
+            classes: vec![ClassSpec::car()],
+            backbone: BackboneConfig::default(),
+            neck_channels: 64,
+            head_channels: 64,
+            depth_reference: 20.0,
+            max_objects: 64,
+            batch_norm_momentum: 0.1,
+            loss_weights: LossWeights::default(),
+        }
+    }
+}
+
+/// The output stride of every head.
+pub const OUTPUT_STRIDE: usize = 4;
+
+impl DetectorConfig {
+    /// A GPU-sized configuration: a 4-stage ResNet-style backbone of about DLA-34's size (64–512 channels,
+    /// [2, 3, 4, 2] blocks, ~19 M parameters) at the KITTI input size 1280×384.
+    pub fn dla34_sized() -> Self {
+        Self {
+            input_width: 1280,
+            input_height: 384,
+            backbone: BackboneConfig {
+                stem_channels: 32,
+                stage_channels: vec![64, 128, 256, 512],
+                blocks_per_stage: vec![2, 3, 4, 2],
+            },
+            neck_channels: 128,
+            head_channels: 128,
+            ..Self::default()
+        }
+    }
+
+    /// Output (heatmap) width.
+    pub fn output_width(&self) -> usize {
+        self.input_width / OUTPUT_STRIDE
+    }
+
+    /// Output (heatmap) height.
+    pub fn output_height(&self) -> usize {
+        self.input_height / OUTPUT_STRIDE
+    }
+
+    /// Number of classes (heatmap channels).
+    pub fn num_classes(&self) -> usize {
+        self.classes.len()
+    }
+
+    /// Index of the class named `name`, if detected.
+    pub fn class_index(&self, name: &str) -> Option<usize> {
+        self.classes.iter().position(|c| c.name == name)
+    }
+
+    /// Checks the contracts `init` relies on.
+    ///
+    /// # Errors
+    /// [`ModelError::Config`] naming the field and value when a size is zero, the input is not a multiple of the
+    /// backbone stride, stage lists differ in length, or a prior is not positive.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field: &'static str, value: String| Err(ModelError::Config { field, value });
+        let b = &self.backbone;
+        if b.stage_channels.is_empty() || b.stage_channels.len() != b.blocks_per_stage.len() {
+            return bad(
+                "backbone.stage_channels/blocks_per_stage",
+                format!("{:?} / {:?}", b.stage_channels, b.blocks_per_stage),
+            );
+        }
+        if b.stem_channels == 0 || b.stage_channels.contains(&0) || b.blocks_per_stage.contains(&0) {
+            return bad("backbone", format!("{b:?} has a zero size"));
+        }
+        let stride = b.total_stride();
+        if self.input_width == 0
+            || self.input_height == 0
+            || !self.input_width.is_multiple_of(stride)
+            || !self.input_height.is_multiple_of(stride)
+        {
+            return bad(
+                "input_width/input_height",
+                format!(
+                    "{}x{} is not a positive multiple of the backbone stride {stride}",
+                    self.input_width, self.input_height
+                ),
+            );
+        }
+        if self.classes.is_empty() {
+            return bad("classes", "[]".into());
+        }
+        for c in &self.classes {
+            if c.prior_hwl.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return bad("classes.prior_hwl", format!("{}: {:?}", c.name, c.prior_hwl));
+            }
+        }
+        if self.neck_channels == 0 || self.head_channels == 0 || self.max_objects == 0 {
+            return bad(
+                "neck_channels/head_channels/max_objects",
+                format!(
+                    "{}/{}/{}",
+                    self.neck_channels, self.head_channels, self.max_objects
+                ),
+            );
+        }
+        if !(self.depth_reference.is_finite() && self.depth_reference > 0.0) {
+            return bad("depth_reference", format!("{}", self.depth_reference));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_and_gpu_configs_are_valid() {
+        DetectorConfig::default().validate().unwrap();
+        DetectorConfig::dla34_sized().validate().unwrap();
+    }
+
+    #[test]
+    fn input_not_a_multiple_of_the_stride_is_rejected_with_the_sizes() {
+        let err = DetectorConfig {
+            input_width: 390,
+            ..DetectorConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(err.to_string().contains("390x128"), "{err}");
+    }
+
+    #[test]
+    fn a_partial_toml_takes_the_defaults() {
+        let c: DetectorConfig = toml::from_str("input_width = 512\n[backbone]\nstem_channels = 8\n").unwrap();
+        assert_eq!(c.input_width, 512);
+        assert_eq!(c.backbone.stem_channels, 8);
+        assert_eq!(
+            c.backbone.stage_channels,
+            BackboneConfig::default().stage_channels
+        );
+        assert_eq!(c.neck_channels, DetectorConfig::default().neck_channels);
+    }
+
+    #[test]
+    fn config_round_trips_through_json() {
+        let c = DetectorConfig::dla34_sized();
+        let json = serde_json::to_string(&c).unwrap();
+        let back: DetectorConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, c);
+    }
+}

@@ -1,0 +1,368 @@
+//! Decoding: heatmap peaks → 2D and 3D boxes in each image's camera frame.
+//!
+//! Peaks are found with a 3×3 max-pool "NMS" (a cell is kept when it equals the max of its neighbourhood) and
+//! a top-K over all classes and cells — plain tensor ops that every backend has (burn-vision's ops panic on
+//! ndarray and there is no peak op). Only the K peaks' values are then read to the host, where the f32 head
+//! outputs become f64 geometry through the image's [`PinholeCamera`], so images with different calibrations
+//! decode correctly.
+
+use ba2det_geom::{Box2d, Box3d, Dimensions, PinholeCamera, yaw_from_alpha};
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::ModelError;
+use crate::config::{DetectorConfig, OUTPUT_STRIDE};
+use crate::head::{DetectorOutput, ORIENTATION_BINS, ORIENTATION_CHANNELS};
+use crate::loss::{MAX_LOG_RATIO, MAX_LOG_SCALE, gather_at_cells};
+use crate::targets::bin_center;
+
+/// Decoding settings.
+///
+/// `Default`: 50 peaks per image, score ≥ 0.1 (the usual CenterNet/MonoFlex evaluation threshold).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DecodeConfig {
+    /// Peaks taken per image before the score threshold.
+    pub top_k: usize,
+    /// Minimum score kept.
+    pub score_threshold: f64,
+}
+
+impl Default for DecodeConfig {
+    fn default() -> Self {
+        Self {
+            top_k: 50,
+            score_threshold: 0.1,
+        }
+    }
+}
+
+/// One detected object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Detection {
+    /// Class index into [`DetectorConfig::classes`].
+    pub class: usize,
+    /// Heatmap score in (0, 1).
+    pub score: f64,
+    /// 2D box in network-input pixels.
+    pub box2d: Box2d,
+    /// 3D box in the camera frame.
+    pub box3d: Box3d,
+    /// Predicted Laplacian scale of the depth, metres.
+    pub depth_sigma: f64,
+}
+
+/// Reads a tensor back as f32 values.
+fn host_values<const D: usize>(t: Tensor<D>, what: &'static str) -> Result<Vec<f32>, ModelError> {
+    t.into_data()
+        .try_into_vec_as::<f32>()
+        .map_err(|e| ModelError::Readback {
+            what,
+            reason: format!("{e:?}"),
+        })
+}
+
+/// Decodes raw outputs into detections, one list per image, best first.
+///
+/// `cameras[b]` is the camera of the network input of image `b` (intrinsics scaled to the input size).
+///
+/// # Errors
+/// [`ModelError::Shape`] when the number of cameras differs from the batch, [`ModelError::Readback`] when a
+/// tensor cannot be read back.
+pub fn decode(
+    out: DetectorOutput,
+    config: &DetectorConfig,
+    cameras: &[PinholeCamera],
+    settings: &DecodeConfig,
+) -> Result<Vec<Vec<Detection>>, ModelError> {
+    let [b, c, h, w] = out.heatmap.dims();
+    if cameras.len() != b {
+        return Err(ModelError::Shape {
+            what: "cameras for the batch",
+            expected: b.to_string(),
+            got: cameras.len().to_string(),
+        });
+    }
+    let k = settings.top_k.min(c * h * w).max(1);
+    let scores = sigmoid(out.heatmap); // [batch, classes, h, w]
+    let pooled = max_pool2d(
+        scores.clone(),
+        MaxPoolOptions::new([3, 3])
+            .with_stride([1, 1])
+            .with_padding([1, 1]),
+    );
+    let peaks = scores.clone().mask_fill(scores.not_equal(pooled), 0.0); // [batch, classes, h, w]
+    let (top, flat) = peaks.reshape([b, c * h * w]).topk_with_indices(k, 1); // [batch, k]
+    let cell = flat.clone().remainder_scalar((h * w) as i64); // [batch, k]
+    let gather = |map: Tensor<4>| gather_at_cells(map, cell.clone()); // [batch, k, channels]
+    let box2d = host_values(gather(out.box2d), "box2d")?;
+    let offset = host_values(gather(out.offset), "offset")?;
+    let depth = host_values(gather(out.depth), "depth")?;
+    let dims = host_values(gather(out.dimensions), "dimensions")?;
+    let orient = host_values(gather(out.orientation), "orientation")?;
+    let top = host_values(top, "scores")?;
+    let flat: Vec<i64> = flat
+        .into_data()
+        .try_into_vec_as::<i64>()
+        .map_err(|e| ModelError::Readback {
+            what: "peak indices",
+            reason: format!("{e:?}"),
+        })?;
+    let s = OUTPUT_STRIDE as f64;
+    let mut result = Vec::with_capacity(b);
+    for (bi, camera) in cameras.iter().enumerate() {
+        let mut dets = Vec::new();
+        for ki in 0..k {
+            let i = bi * k + ki;
+            let score = top[i] as f64;
+            if score < settings.score_threshold {
+                continue;
+            }
+            let index = flat[i] as usize;
+            let class = index / (h * w);
+            let (cy, cx) = (((index % (h * w)) / w) as f64, (index % w) as f64);
+            let bx = &box2d[i * 4..i * 4 + 4];
+            let box2d = Box2d::new(
+                (cx - bx[0] as f64) * s,
+                (cy - bx[1] as f64) * s,
+                (cx + bx[2] as f64) * s,
+                (cy + bx[3] as f64) * s,
+            );
+            let centre_px = Point2::new(
+                (cx + offset[i * 2] as f64) * s,
+                (cy + offset[i * 2 + 1] as f64) * s,
+            );
+            let z = config.depth_reference * (depth[i * 2] as f64).clamp(-MAX_LOG_RATIO, MAX_LOG_RATIO).exp();
+            let depth_sigma = (depth[i * 2 + 1] as f64)
+                .clamp(-MAX_LOG_SCALE, MAX_LOG_SCALE)
+                .exp();
+            let prior = config.classes[class].prior_hwl;
+            let size = |j: usize| {
+                prior[j]
+                    * (dims[i * 3 + j] as f64)
+                        .clamp(-MAX_LOG_RATIO, MAX_LOG_RATIO)
+                        .exp()
+            };
+            let dimensions = Dimensions::new(size(0), size(1), size(2));
+            let o = &orient[i * ORIENTATION_CHANNELS..(i + 1) * ORIENTATION_CHANNELS];
+            let bin = (0..ORIENTATION_BINS)
+                .max_by(|&a, &b| o[a].total_cmp(&o[b]))
+                .unwrap_or(0);
+            let (sin, cos) = (
+                o[ORIENTATION_BINS + 2 * bin] as f64,
+                o[ORIENTATION_BINS + 2 * bin + 1] as f64,
+            );
+            let alpha = bin_center(bin) + sin.atan2(cos);
+            let centre = camera.unproject(&centre_px, z);
+            let box3d = Box3d::from_center(centre, dimensions, yaw_from_alpha(alpha, &centre));
+            dets.push(Detection {
+                class,
+                score,
+                box2d,
+                box3d,
+                depth_sigma,
+            });
+        }
+        result.push(dets);
+    }
+    Ok(result)
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::targets::{Assignment, Heading, ImageTargets, ObjectLabel, alpha_to_bin, encode_targets};
+    use ba2det_geom::Intrinsics;
+    use nalgebra::Point3;
+
+    /// The raw outputs a perfect network would give for `targets`.
+    pub(crate) fn ideal_output(
+        targets: &[ImageTargets],
+        config: &DetectorConfig,
+        device: &Device,
+    ) -> DetectorOutput {
+        let (b, c, h, w) = (
+            targets.len(),
+            config.num_classes(),
+            config.output_height(),
+            config.output_width(),
+        );
+        let mut heat = Vec::new();
+        let mut maps: [Vec<f32>; 5] = std::array::from_fn(|_| Vec::new());
+        let channels = [4, 2, 2, 3, ORIENTATION_CHANNELS];
+        for t in targets {
+            heat.extend(t.heatmap.iter().map(|&p| {
+                let p = p.clamp(1e-4, 1.0 - 1e-4);
+                (p / (1.0 - p)).ln()
+            }));
+            let mut local: [Vec<f32>; 5] = std::array::from_fn(|j| vec![0.0; channels[j] * h * w]);
+            for o in &t.objects {
+                let at = o.cell[1] * w + o.cell[0];
+                let mut put = |j: usize, ch: usize, v: f32| local[j][ch * h * w + at] = v;
+                for (ch, v) in o.box2d.iter().enumerate() {
+                    put(0, ch, *v);
+                }
+                if o.assignment == Assignment::Center3d {
+                    put(1, 0, o.offset[0]);
+                    put(1, 1, o.offset[1]);
+                    put(2, 0, (o.depth as f64 / config.depth_reference).ln() as f32);
+                    for (ch, v) in o.log_dimensions.iter().enumerate() {
+                        put(3, ch, *v);
+                    }
+                    let (bin, r) = alpha_to_bin(o.alpha as f64);
+                    put(4, bin, 20.0);
+                    put(4, ORIENTATION_BINS + 2 * bin, r.sin() as f32);
+                    put(4, ORIENTATION_BINS + 2 * bin + 1, r.cos() as f32);
+                }
+            }
+            for j in 0..5 {
+                maps[j].extend_from_slice(&local[j]);
+            }
+        }
+        let t4 = |v: Vec<f32>, ch: usize| Tensor::<4>::from_data(TensorData::new(v, [b, ch, h, w]), device);
+        let [box2d, offset, depth, dims, orient] = maps;
+        DetectorOutput {
+            heatmap: t4(heat, c),
+            box2d: t4(box2d, 4),
+            offset: t4(offset, 2),
+            depth: t4(depth, 2),
+            dimensions: t4(dims, 3),
+            orientation: t4(orient, ORIENTATION_CHANNELS),
+        }
+    }
+
+    fn scene() -> Vec<Box3d> {
+        vec![
+            Box3d::new(Point3::new(-3.0, 1.6, 12.0), Dimensions::new(1.5, 1.7, 4.1), 0.4),
+            Box3d::new(Point3::new(2.5, 1.7, 20.0), Dimensions::new(1.6, 1.6, 3.7), -2.0),
+            Box3d::new(Point3::new(6.0, 1.5, 35.0), Dimensions::new(1.4, 1.8, 4.5), 1.55),
+        ]
+    }
+
+    #[test]
+    fn decoding_ideal_targets_gives_back_the_boxes_for_two_calibrations() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let cams = [
+            PinholeCamera::new(
+                Intrinsics {
+                    fx: 200.0,
+                    fy: 200.0,
+                    cx: 191.5,
+                    cy: 63.5,
+                },
+                384,
+                128,
+            ),
+            PinholeCamera::new(
+                Intrinsics {
+                    fx: 260.0,
+                    fy: 255.0,
+                    cx: 180.0,
+                    cy: 58.0,
+                },
+                384,
+                128,
+            ),
+        ];
+        let targets: Vec<ImageTargets> = cams
+            .iter()
+            .map(|cam| {
+                let labels: Vec<ObjectLabel> = scene()
+                    .into_iter()
+                    .map(|b3| ObjectLabel {
+                        class: 0,
+                        box2d: b3.project_to_image(cam).unwrap(),
+                        box3d: Some(b3),
+                        heading: Heading::Known,
+                    })
+                    .collect();
+                encode_targets(&config, cam, &labels)
+            })
+            .collect();
+        let out = ideal_output(&targets, &config, &device);
+        let decoded = decode(out, &config, &cams, &DecodeConfig::default()).unwrap();
+        for (cam, dets) in cams.iter().zip(&decoded) {
+            assert_eq!(dets.len(), 3, "{dets:#?}");
+            for gt in scene() {
+                let d = dets
+                    .iter()
+                    .min_by(|a, b| {
+                        (a.box3d.center() - gt.center())
+                            .norm()
+                            .total_cmp(&(b.box3d.center() - gt.center()).norm())
+                    })
+                    .unwrap();
+                let err = (d.box3d.center() - gt.center()).norm();
+                assert!(
+                    err < 1e-3,
+                    "centre {} vs {} ({err} m)",
+                    d.box3d.center(),
+                    gt.center()
+                );
+                let derr = (d.box3d.dimensions.length - gt.dimensions.length).abs();
+                assert!(derr < 1e-4, "length {derr}");
+                let yerr = ba2det_geom::pose::angle_distance(d.box3d.yaw, gt.yaw);
+                assert!(yerr < 1e-4, "yaw {} vs {}", d.box3d.yaw, gt.yaw);
+                let b2 = gt.project_to_image(cam).unwrap();
+                assert!(d.box2d.iou(&b2) > 0.999, "{:?} vs {b2:?}", d.box2d);
+                assert!(d.score > 0.99, "score {}", d.score);
+            }
+        }
+    }
+
+    #[test]
+    fn a_2d_only_object_decodes_to_its_2d_box() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let cam = PinholeCamera::new(
+            Intrinsics {
+                fx: 200.0,
+                fy: 200.0,
+                cx: 191.5,
+                cy: 63.5,
+            },
+            384,
+            128,
+        );
+        let b2 = Box2d::new(100.0, 40.0, 160.0, 90.0);
+        let t = encode_targets(
+            &config,
+            &cam,
+            &[ObjectLabel {
+                class: 0,
+                box2d: b2,
+                box3d: None,
+                heading: Heading::Known,
+            }],
+        );
+        let dets = decode(
+            ideal_output(&[t], &config, &device),
+            &config,
+            &[cam],
+            &DecodeConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(dets[0].len(), 1);
+        assert!(dets[0][0].box2d.iou(&b2) > 0.999, "{:?}", dets[0][0].box2d);
+    }
+
+    #[test]
+    fn a_batch_with_the_wrong_number_of_cameras_is_an_error() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let t = encode_targets(&config, &crate::targets::tests::camera(), &[]);
+        let err = decode(
+            ideal_output(&[t], &config, &device),
+            &config,
+            &[],
+            &DecodeConfig::default(),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("expected 1, got 0"), "{err}");
+    }
+}

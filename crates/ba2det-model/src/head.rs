@@ -1,0 +1,102 @@
+//! The prediction heads on the stride-4 map. Each head is a 3×3 convolution, ReLU and a 1×1 convolution.
+//!
+//! Channel layouts (what [`crate::decode`] and [`crate::loss`] read):
+//! - heatmap: one logit per class;
+//! - box2d: distances from the peak cell to the left, top, right and bottom box sides, in stride units;
+//! - offset: sub-cell offset (x, y) from the peak cell to the projected 3D centre, in stride units;
+//! - depth: `ln(depth / depth_reference)` and the log of the Laplacian scale `ln σ` (metres);
+//! - dimensions: `ln(size / prior)` for height, width, length;
+//! - orientation: 4 bin logits (bins centred at 0, π/2, π, −π/2 on the observation angle α), then per bin
+//!   the (sin, cos) of the in-bin residual: 12 channels.
+
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::{Initializer, PaddingConfig2d, Relu};
+use burn::prelude::*;
+
+/// Channels of the box-2D head.
+pub const BOX2D_CHANNELS: usize = 4;
+/// Channels of the offset head.
+pub const OFFSET_CHANNELS: usize = 2;
+/// Channels of the depth head (log-depth, log-scale).
+pub const DEPTH_CHANNELS: usize = 2;
+/// Channels of the dimension head.
+pub const DIMENSION_CHANNELS: usize = 3;
+/// Orientation bins (MonoFlex's 4 bins on α).
+pub const ORIENTATION_BINS: usize = 4;
+/// Channels of the orientation head: bin logits + (sin, cos) per bin.
+pub const ORIENTATION_CHANNELS: usize = ORIENTATION_BINS * 3;
+/// Initial bias of the heatmap logits: sigmoid(−2.19) ≈ 0.1, CenterNet's prior.
+pub const HEATMAP_PRIOR_BIAS: f64 = -2.19;
+
+/// One head: 3×3 conv, ReLU, 1×1 conv.
+#[derive(Config, Debug)]
+pub struct HeadConfig {
+    /// Input channels.
+    pub channels_in: usize,
+    /// Hidden channels.
+    pub channels_hidden: usize,
+    /// Output channels.
+    pub channels_out: usize,
+    /// Constant the output bias starts at (the heatmap prior; 0 for regression heads).
+    #[config(default = 0.0)]
+    pub bias_init: f64,
+}
+
+impl HeadConfig {
+    /// Builds the head.
+    pub fn init(&self, device: &Device) -> Head {
+        Head {
+            hidden: Conv2dConfig::new([self.channels_in, self.channels_hidden], [3, 3])
+                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .init(device),
+            activation: Relu::new(),
+            output: {
+                let mut conv = Conv2dConfig::new([self.channels_hidden, self.channels_out], [1, 1])
+                    .with_initializer(Initializer::Normal { mean: 0.0, std: 0.01 })
+                    .init(device);
+                conv.bias = Some(
+                    Initializer::Constant {
+                        value: self.bias_init,
+                    }
+                    .init([self.channels_out], device),
+                );
+                conv
+            },
+        }
+    }
+}
+
+/// A prediction head.
+#[derive(Module, Debug)]
+pub struct Head {
+    hidden: Conv2d,
+    activation: Relu,
+    output: Conv2d,
+}
+
+impl Head {
+    /// # Shapes
+    /// - input `[batch, channels_in, h, w]`
+    /// - output `[batch, channels_out, h, w]`
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.output
+            .forward(self.activation.forward(self.hidden.forward(x)))
+    }
+}
+
+/// The raw outputs of every head, at stride 4 (`h = H / 4`, `w = W / 4`).
+#[derive(Debug, Clone)]
+pub struct DetectorOutput {
+    /// `[batch, classes, h, w]` heatmap logits.
+    pub heatmap: Tensor<4>,
+    /// `[batch, 4, h, w]` side distances (stride units).
+    pub box2d: Tensor<4>,
+    /// `[batch, 2, h, w]` offset to the projected 3D centre (stride units).
+    pub offset: Tensor<4>,
+    /// `[batch, 2, h, w]` log-depth ratio and log-scale.
+    pub depth: Tensor<4>,
+    /// `[batch, 3, h, w]` log size ratios to the class prior.
+    pub dimensions: Tensor<4>,
+    /// `[batch, 12, h, w]` orientation bin logits and residuals.
+    pub orientation: Tensor<4>,
+}

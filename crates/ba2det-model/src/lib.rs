@@ -1,0 +1,44 @@
+//! # ba2det-model
+//!
+//! The CenterNet-style monocular 3D detector of ba2det in burn 0.22: its network, target encoding with
+//! 2D-guided label assignment, losses (with the orientation-flip loss for headings known modulo π), decoding
+//! to camera-frame 3D boxes, and SafeTensors checkpoints.
+//!
+//! ```text
+//! image [B,3,H,W] ─ backbone (stride 2^(i+2) stages) ─ neck (top-down to stride 4) ─┬ heatmap   [B,C,H/4,W/4]
+//!                                                                                 ├ box2d     [B,4,…]
+//!                                                                                 ├ offset    [B,2,…]
+//!                                                                                 ├ depth+σ   [B,2,…]
+//!                                                                                 ├ dims      [B,3,…]
+//!                                                                                 └ orient.   [B,12,…]
+//! ```
+//! Conventions: KITTI camera frame (x right, y down, z forward); the orientation head predicts the
+//! observation angle α, turned into the yaw `ry` with the ray angle at decoding. Geometry is f64
+//! (`ba2det-geom`); tensors are f32 and only [`targets`] and [`decode`] cross between them. No backend
+//! generic and no backend feature: the caller picks the `Device`.
+
+#![deny(missing_docs)]
+
+pub mod backbone;
+pub mod checkpoint;
+pub mod config;
+pub mod decode;
+pub mod detector;
+mod error;
+pub mod head;
+pub mod input;
+pub mod loss;
+pub mod neck;
+pub mod targets;
+
+pub use checkpoint::{load_checkpoint, load_checkpoint_config, save_checkpoint};
+pub use config::{BackboneConfig, ClassSpec, DetectorConfig, LossWeights, OUTPUT_STRIDE};
+pub use decode::{DecodeConfig, Detection, decode};
+pub use detector::Detector;
+pub use error::ModelError;
+pub use head::DetectorOutput;
+pub use loss::{DetectionLoss, DetectionTargets, LOSS_NAMES};
+pub use targets::{Assignment, Heading, ImageTargets, ObjectLabel, encode_targets};
+
+#[cfg(test)]
+mod overfit_tests;

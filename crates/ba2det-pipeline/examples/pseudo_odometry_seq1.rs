@@ -1,0 +1,123 @@
+//! DoubleClustering and a 3D pseudo box on real KITTI frames: `../shared/data/kitti-odometry-seq1` with the
+//! hand-drawn 2D boxes of `tests/data/kitti-odometry-seq1-boxes.json`.
+//!
+//! ```text
+//! cargo run --release -p ba2det-pipeline --example pseudo_odometry_seq1 -- [--estimate] [OUT_DIR]
+//! ```
+//! Reconstructs the sequence (with the dataset's poses held fixed, or `--estimate` for monocular SfM scaled by
+//! the camera height), runs the pseudo-label stage and writes `OUT_DIR/{label_02,provenance,bev}/…` (default
+//! `/tmp/ba2det-pseudo-seq1`); prints each object's provenance.
+
+use std::path::{Path, PathBuf};
+
+use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject};
+use ba2det_geom::Box2d;
+use ba2det_geom::sfm::{PoseMode, SfmConfig, SfmOutcome};
+use ba2det_pipeline::pseudo::{FrameLabels, PseudoConfig, pseudo_label, write_pseudo_labels};
+use ba2det_pipeline::reconstruct::{open_odometry, run_sfm};
+use serde::Deserialize;
+
+#[derive(Deserialize)]
+struct Fixture {
+    frames: Vec<FixtureFrame>,
+}
+
+#[derive(Deserialize)]
+struct FixtureFrame {
+    frame: usize,
+    boxes: Vec<FixtureBox>,
+}
+
+#[derive(Deserialize)]
+struct FixtureBox {
+    track_id: i64,
+    bbox: [f64; 4],
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let estimate = args.iter().any(|a| a == "--estimate");
+    let out = args
+        .iter()
+        .find(|a| !a.starts_with("--"))
+        .map_or_else(|| PathBuf::from("/tmp/ba2det-pseudo-seq1"), PathBuf::from);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let data = root.join("../shared/data/kitti-odometry-seq1");
+    if !data.is_dir() {
+        println!("skipped: {data:?} is absent");
+        return Ok(());
+    }
+    let fixture: Fixture =
+        ba2det_data::io::read_json(&root.join("tests/data/kitti-odometry-seq1-boxes.json"))?;
+    let mut input = open_odometry(&data)?;
+    let mut frames: Vec<FrameLabels> = (0..input.image_paths.len())
+        .map(|i| FrameLabels {
+            frame: i as u32,
+            labels: Vec::new(),
+        })
+        .collect();
+    for f in &fixture.frames {
+        let Some(slot) = frames.get_mut(f.frame) else {
+            continue;
+        };
+        for b in &f.boxes {
+            let bbox = Box2d::new(b.bbox[0], b.bbox[1], b.bbox[2], b.bbox[3]);
+            slot.labels.push(TrackedObject {
+                frame: f.frame as u32,
+                track_id: b.track_id,
+                object: KittiObject::new_2d(ObjectClass::Car, bbox),
+            });
+        }
+    }
+    input.boxes = frames
+        .iter()
+        .map(|f| f.labels.iter().map(|l| l.object.bbox).collect())
+        .collect();
+    let config = SfmConfig {
+        pose_mode: if estimate {
+            PoseMode::Estimate
+        } else {
+            PoseMode::Given
+        },
+        ..SfmConfig::default()
+    };
+    let start = std::time::Instant::now();
+    let (outcome, _) = run_sfm(&input, &config, &|_, _| {})?;
+    let result = match outcome {
+        SfmOutcome::Reconstructed(result) => result,
+        SfmOutcome::Skipped(reason) => return Err(format!("reconstruction skipped: {reason}").into()),
+    };
+    let reconstruction = &result.reconstruction;
+    println!(
+        "reconstructed {} of {} frames, {} points in {:.1} s ({:?} poses)",
+        reconstruction.registered_frames(),
+        reconstruction.frames.len(),
+        reconstruction.points.len(),
+        start.elapsed().as_secs_f64(),
+        config.pose_mode
+    );
+    let labels = pseudo_label(
+        "kitti-odometry-seq1",
+        reconstruction,
+        &frames,
+        &PseudoConfig::default(),
+    )?;
+    let outputs = write_pseudo_labels(&out, reconstruction, &labels, None)?;
+    for o in &labels.provenance.objects {
+        println!(
+            "track {} {:?}: {} boxes, {} points, view span {:?}°, observed {:?}, box in world {:?}",
+            o.track_id,
+            o.provenance,
+            o.boxes,
+            o.point_count,
+            o.view_span_deg.map(|v| (v * 10.0).round() / 10.0),
+            o.observed,
+            o.box_in_world
+        );
+    }
+    println!(
+        "wrote {:?}, {:?}, {:?}",
+        outputs.labels, outputs.provenance, outputs.bev
+    );
+    Ok(())
+}

@@ -1,0 +1,17 @@
+//! # ba2det-pipeline
+//!
+//! The stages of ba2det that need no deep learning, as drivers over whole sequences: they load data through
+//! `ba2det-data`, call the geometry of `ba2det-geom`, and write their outputs atomically.
+//!
+//! - [`reconstruct`]: structure-from-motion with global bundle adjustment per sequence; writes a COLMAP text
+//!   model, a PLY cloud, the [`ba2det_geom::Reconstruction`] as JSON, a report and a bird's-eye picture.
+//! - [`pseudo`]: DoubleClustering and 3D pseudo boxes from a reconstruction and 2D labels; writes KITTI
+//!   tracking-format pseudo labels, a provenance file and a bird's-eye picture.
+
+#![deny(missing_docs)]
+
+mod error;
+pub mod pseudo;
+pub mod reconstruct;
+
+pub use error::PipelineError;

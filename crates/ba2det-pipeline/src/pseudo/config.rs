@@ -1,0 +1,43 @@
+//! Settings of the pseudo-label stage (`configs/pseudo_labels.toml`).
+
+use ba2det_geom::boxfit::BoxFitConfig;
+use ba2det_geom::cluster::ClusterConfig;
+use ba2det_geom::track2d::TrackerConfig;
+use serde::{Deserialize, Serialize};
+
+/// What the label file gets for objects whose cluster is incomplete.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IncompletePolicy {
+    /// Only the 2D box (KITTI's unknown 3D fields); the fitted box stays in the provenance file.
+    TwoDOnly,
+    /// The fitted box, completed with the class prior.
+    FittedBox,
+}
+
+/// Settings of [`super::pseudo_label`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PseudoConfig {
+    /// 2D tracking of boxes without track ids.
+    pub tracker: TrackerConfig,
+    /// DoubleClustering.
+    pub cluster: ClusterConfig,
+    /// Box fitting.
+    pub boxfit: BoxFitConfig,
+    /// Label-file policy for incomplete clusters.
+    pub incomplete: IncompletePolicy,
+}
+
+impl Default for PseudoConfig {
+    /// The geometry defaults; incomplete clusters get 2D-only labels (the method trains 3D only on complete ones
+    /// and lets the learner predict the rest).
+    fn default() -> Self {
+        Self {
+            tracker: TrackerConfig::default(),
+            cluster: ClusterConfig::default(),
+            boxfit: BoxFitConfig::default(),
+            incomplete: IncompletePolicy::TwoDOnly,
+        }
+    }
+}

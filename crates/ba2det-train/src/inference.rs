@@ -1,0 +1,84 @@
+//! Inference with a checkpoint: full-size image + its camera in, KITTI objects of the full-size image out.
+
+use std::path::Path;
+
+use ba2det_data::kitti::KittiObject;
+use ba2det_geom::PinholeCamera;
+use ba2det_model::input::{batch_tensor, normalized_chw};
+use ba2det_model::{DecodeConfig, Detector, DetectorConfig, decode, load_checkpoint};
+use burn::prelude::*;
+use image::RgbImage;
+
+use crate::TrainError;
+use crate::batcher::prepare_image;
+use crate::validation::detections_to_kitti;
+
+/// A loaded detector ready to run.
+#[derive(Debug)]
+pub struct Predictor {
+    model: Detector,
+    config: DetectorConfig,
+    device: Device,
+}
+
+impl Predictor {
+    /// Loads the checkpoint at `weights` (its folder, or a file in it) onto `device`.
+    ///
+    /// # Errors
+    /// [`TrainError::Model`] naming the missing or invalid file.
+    pub fn load(weights: &Path, device: &Device) -> Result<Self, TrainError> {
+        let (model, config) = load_checkpoint(weights, device)?;
+        Ok(Self {
+            model: model.valid(),
+            config,
+            device: device.clone(),
+        })
+    }
+
+    /// The detector's config.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// Detects objects in a batch of full-size images, each with its own camera; boxes are in each image's
+    /// pixels and camera frame, best first.
+    ///
+    /// # Errors
+    /// [`TrainError::Model`] on readback failures.
+    pub fn detect(
+        &self,
+        images: &[(&RgbImage, PinholeCamera)],
+        decode_config: &DecodeConfig,
+    ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
+        if images.is_empty() {
+            return Ok(Vec::new());
+        }
+        let prepared: Vec<_> = images
+            .iter()
+            .map(|(img, cam)| prepare_image(img, cam, &self.config))
+            .collect();
+        let values: Vec<Vec<f32>> = prepared
+            .iter()
+            .map(|p| {
+                normalized_chw(
+                    p.image.as_raw(),
+                    p.image.width() as usize,
+                    p.image.height() as usize,
+                )
+            })
+            .collect::<Result<_, _>>()?;
+        let batch = batch_tensor(
+            &values,
+            self.config.input_width,
+            self.config.input_height,
+            &self.device,
+        )?;
+        let cameras: Vec<PinholeCamera> = prepared.iter().map(|p| p.camera).collect();
+        let dets = decode(self.model.forward(batch), &self.config, &cameras, decode_config)?;
+        Ok(dets
+            .iter()
+            .zip(&prepared)
+            .map(|(d, p)| detections_to_kitti(d, &self.config, p.scale))
+            .collect())
+    }
+}

@@ -1,0 +1,31 @@
+//! # ba2det-train
+//!
+//! Training stages of ba2det on top of `ba2det-model`: the dataset of frames from the KITTI tracking layout,
+//! the batcher (resize, flip and photometric augmentation, target encoding), per-epoch validation with
+//! `ba2det-eval`, curves, and the supervised training run ([`train_supervised`]). The `ba2det-train` binary
+//! selects the backend by feature (`flex` default, `ndarray`, `wgpu`); this library takes a `Device`.
+
+#![deny(missing_docs)]
+
+pub mod batcher;
+pub mod config;
+pub mod curves;
+pub mod dataset;
+mod error;
+pub mod inference;
+pub mod training;
+pub mod validation;
+
+/// The device of the backend the binary was built with: the first enabled of wgpu, flex, ndarray (burn's
+/// priority order; the `BURN_DEVICE` environment variable may pick another enabled one). The one place a
+/// device is chosen.
+pub fn default_device() -> burn::prelude::Device {
+    burn::prelude::Device::default()
+}
+
+pub use config::{AugmentConfig, DataConfig, OptimizerConfig, Stage, TrainingConfig, ValidationConfig};
+pub use dataset::{DetectionDataset, DetectionItem};
+pub use error::TrainError;
+pub use inference::Predictor;
+pub use training::{TrainOptions, TrainSummary, train_supervised};
+pub use validation::ValidationMetrics;

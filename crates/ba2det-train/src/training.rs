@@ -1,0 +1,475 @@
+//! The supervised training run: data → batches → AdamW steps with warm-up + cosine, a checkpoint every
+//! epoch, per-epoch validation, curves, and resumption.
+//!
+//! This is a custom loop in the shape of burn's `custom-training-loop` example rather than burn's `Learner`:
+//! the run must stop on a NaN/inf loss naming the step and the last good checkpoint, skip (or stop on) bad
+//! input files by name, validate with `ba2det-eval`'s detection metrics on decoded 3D boxes, and keep its
+//! checkpoints in the SafeTensors + config form `ba2det-cli detect` loads — all of which would need custom
+//! hooks around the `Learner`, while the loop is ~100 lines.
+//!
+//! ```text
+//! RUN/
+//!   config.toml                  the resolved TrainingConfig (written before step 0)
+//!   checkpoints/epoch-NNN/       model.safetensors + model.json after each epoch
+//!   checkpoints/latest.json      the newest checkpoint, epochs done and step (what --resume reads)
+//!   model/                       the final checkpoint
+//!   train_log.csv, validation.csv, curves.png
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use ba2det_data::io::{read_json, write_atomic, write_json_atomic};
+use ba2det_data::kitti::TrackingDataset;
+use ba2det_model::{LOSS_NAMES, save_checkpoint};
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamWConfig, GradientsParams};
+use burn::prelude::*;
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::TrainError;
+use crate::batcher::{DetectionBatcher, LoadedItem};
+use crate::config::TrainingConfig;
+use crate::curves::{Series, read_csv_rows, write_csv, write_curves_png};
+use crate::dataset::{DetectionDataset, split_sequences};
+use crate::validation::{ValidationMetrics, predict_items, score};
+
+/// Folder of the per-epoch checkpoints inside the run folder.
+pub const CHECKPOINTS_DIR: &str = "checkpoints";
+/// Folder of the final checkpoint inside the run folder.
+pub const FINAL_MODEL_DIR: &str = "model";
+/// The resolved config inside the run folder.
+pub const RUN_CONFIG_FILE: &str = "config.toml";
+
+/// Options of a run that are not part of the config.
+#[derive(Debug, Clone, Default)]
+pub struct TrainOptions {
+    /// Continue from `RUN/checkpoints/latest.json` (weights, epoch and step; AdamW's moments restart).
+    pub resume: bool,
+    /// Skip unreadable sequences and images with a warning instead of stopping.
+    pub skip_bad: bool,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// Epochs completed (including earlier runs resumed from).
+    pub epochs: usize,
+    /// Optimiser steps in total.
+    pub steps: usize,
+    /// Training frames.
+    pub train_frames: usize,
+    /// Validation frames.
+    pub val_frames: usize,
+    /// The final checkpoint folder.
+    pub checkpoint: PathBuf,
+    /// Validation after each validated epoch (1-based epoch, metrics).
+    pub validation: Vec<(usize, ValidationMetrics)>,
+    /// Wall time of this invocation, seconds.
+    pub seconds: f64,
+    /// Mean optimiser steps per second in this invocation.
+    pub steps_per_second: f64,
+}
+
+/// `checkpoints/latest.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct LatestCheckpoint {
+    epochs_done: usize,
+    step: usize,
+    checkpoint: PathBuf,
+}
+
+const TRAIN_LOG: &str = "train_log.csv";
+const VALIDATION_LOG: &str = "validation.csv";
+const VALIDATION_HEADER: &str = "epoch,let_ap,ap3d_05,frames,gt_objects,predictions";
+
+fn output_error(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Output(e.to_string())
+}
+
+/// A stable per-item seed for the augmentation of item `index` in `epoch`.
+fn item_seed(seed: u64, epoch: usize, index: usize) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((epoch as u64) << 32) ^ index as u64
+}
+
+/// Trains the detector with full 3D supervision on the KITTI tracking folder `data_root`, writing into `run`.
+///
+/// `device` is a plain device (flex, ndarray or wgpu); training runs on its autodiff decorator.
+///
+/// # Errors
+/// Config/selection errors; a dataset or image file that cannot be read (named; skipped with `skip_bad`);
+/// [`TrainError::NonFiniteLoss`] naming the step and the last good checkpoint; run-folder write errors.
+pub fn train_supervised(
+    run: &Path,
+    data_root: &Path,
+    config: &TrainingConfig,
+    device: &Device,
+    options: &TrainOptions,
+) -> Result<TrainSummary, TrainError> {
+    let start = Instant::now();
+    config.validate().map_err(|reason| TrainError::Config {
+        path: run.join(RUN_CONFIG_FILE),
+        reason,
+    })?;
+    std::fs::create_dir_all(run).map_err(|e| output_error(format!("{}: {e}", run.display())))?;
+    let toml = config.to_toml().map_err(output_error)?;
+    write_atomic(&run.join(RUN_CONFIG_FILE), toml.as_bytes()).map_err(output_error)?;
+
+    let dataset = TrackingDataset::open(data_root)?;
+    let (train_names, val_names) = split_sequences(
+        &dataset.sequence_names(),
+        &config.data.train_sequences,
+        &config.data.val_sequences,
+    )?;
+    let train = DetectionDataset::from_tracking(
+        &dataset,
+        &train_names,
+        config.data.train_frame_step,
+        options.skip_bad,
+    )?;
+    let val =
+        DetectionDataset::from_tracking(&dataset, &val_names, config.data.val_frame_step, options.skip_bad)?;
+    if train.items().is_empty() {
+        return Err(TrainError::Selection(format!(
+            "no training frames in sequences {train_names:?}"
+        )));
+    }
+    tracing::info!(
+        "training on {} frames of {:?}, validating on {} frames of {:?}",
+        train.items().len(),
+        train_names,
+        val.items().len(),
+        val_names
+    );
+
+    let train_device = device.clone().autodiff();
+    let latest_path = run.join(CHECKPOINTS_DIR).join("latest.json");
+    let (mut model, first_epoch, mut step, mut last_checkpoint) = if options.resume && latest_path.is_file() {
+        let latest: LatestCheckpoint = read_json(&latest_path)?;
+        let (model, saved) = ba2det_model::load_checkpoint(&latest.checkpoint, &train_device)?;
+        if saved != config.model {
+            return Err(TrainError::Config {
+                path: latest.checkpoint.join(ba2det_model::checkpoint::CONFIG_FILE),
+                reason: "the checkpoint's model config differs from the run's config".into(),
+            });
+        }
+        tracing::info!(
+            "resuming after epoch {} (step {}) from {}",
+            latest.epochs_done,
+            latest.step,
+            latest.checkpoint.display()
+        );
+        (model, latest.epochs_done, latest.step, Some(latest.checkpoint))
+    } else {
+        (config.model.init(&train_device), 0, 0, None)
+    };
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(config.optimizer.weight_decay as f32)
+        .with_grad_clipping(
+            config
+                .optimizer
+                .clip_grad_norm
+                .map(|c| GradientClippingConfig::Norm(c as f32)),
+        )
+        .init();
+
+    let batch_size = config.data.batch_size;
+    let batches_per_epoch = train.items().len().div_ceil(batch_size);
+    let mut total_steps = config.epochs * batches_per_epoch;
+    if let Some(max) = config.max_steps {
+        total_steps = total_steps.min(max);
+    }
+    let batcher = DetectionBatcher {
+        model: config.model.clone(),
+        data: config.data.clone(),
+    };
+    let loss_header = format!("step,epoch,learning_rate,{}", LOSS_NAMES.join(","));
+    let (mut log_rows, mut val_rows) = if options.resume {
+        (
+            read_csv_rows(&run.join(TRAIN_LOG)),
+            read_csv_rows(&run.join(VALIDATION_LOG)),
+        )
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let mut validation = Vec::new();
+    let bar = if options.progress {
+        ProgressBar::new(total_steps as u64)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta} {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_position(step as u64);
+    let steps_at_start = step;
+    let items = train.items();
+
+    let mut epoch = first_epoch;
+    while epoch < config.epochs && step < total_steps {
+        let mut order: Vec<usize> = (0..items.len()).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            config.seed.wrapping_add(epoch as u64),
+        ));
+        for chunk in order.chunks(batch_size) {
+            if step >= total_steps {
+                break;
+            }
+            let results: Vec<Result<LoadedItem, TrainError>> = chunk
+                .par_iter()
+                .map(|&i| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(item_seed(config.seed, epoch, i));
+                    batcher.load(&items[i], Some(&mut rng))
+                })
+                .collect();
+            let mut loaded = Vec::with_capacity(results.len());
+            for r in results {
+                match r {
+                    Ok(l) => loaded.push(l),
+                    Err(e) if options.skip_bad => bar.suspend(|| tracing::warn!("skipping: {e}")),
+                    Err(e) => return Err(e),
+                }
+            }
+            if loaded.is_empty() {
+                continue;
+            }
+            let batch = batcher.batch(&loaded, &train_device)?;
+            let loss = model.forward_loss(batch.images, &batch.targets, &config.model);
+            let values = loss.values();
+            if values.iter().any(|v| !v.is_finite()) {
+                return Err(TrainError::NonFiniteLoss {
+                    step,
+                    epoch,
+                    value: values[0],
+                    last_checkpoint,
+                });
+            }
+            let lr = config.optimizer.learning_rate_at(step, total_steps);
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(lr, model, grads);
+            let terms: Vec<String> = values.iter().map(|v| format!("{v:.6}")).collect();
+            log_rows.push(format!("{step},{epoch},{lr:.6e},{}", terms.join(",")));
+            bar.set_message(format!("epoch {} loss {:.3}", epoch + 1, values[0]));
+            bar.inc(1);
+            step += 1;
+        }
+        epoch += 1;
+
+        let inference = model.valid();
+        let checkpoint = run.join(CHECKPOINTS_DIR).join(format!("epoch-{epoch:03}"));
+        save_checkpoint(&checkpoint, &inference, &config.model)?;
+        write_json_atomic(
+            &latest_path,
+            &LatestCheckpoint {
+                epochs_done: epoch,
+                step,
+                checkpoint: checkpoint.clone(),
+            },
+        )?;
+        last_checkpoint = Some(checkpoint);
+
+        let last_epoch = epoch >= config.epochs || step >= total_steps;
+        let every = config.validation.every_epochs;
+        if !val.items().is_empty() && every > 0 && (epoch % every == 0 || last_epoch) {
+            let predictions = bar.suspend(|| {
+                predict_items(
+                    &inference,
+                    &batcher,
+                    val.items(),
+                    &config.validation.decode,
+                    batch_size,
+                    device,
+                )
+            })?;
+            let m = score(val.items(), &predictions, config.validation.max_distance);
+            bar.suspend(|| {
+                tracing::info!(
+                    "epoch {epoch}: LET-AP@0.5 {:.3}, 3D AP@0.5 {:.3} (cars within {} m; {} GT, {} predictions)",
+                    m.let_ap,
+                    m.ap3d_05,
+                    config.validation.max_distance,
+                    m.gt_objects,
+                    m.predictions
+                )
+            });
+            val_rows.push(format!(
+                "{epoch},{:.6},{:.6},{},{},{}",
+                m.let_ap, m.ap3d_05, m.frames, m.gt_objects, m.predictions
+            ));
+            validation.push((epoch, m));
+        }
+        write_curves(run, &loss_header, &log_rows, &val_rows)?;
+    }
+    bar.finish_and_clear();
+
+    let final_dir = run.join(FINAL_MODEL_DIR);
+    save_checkpoint(&final_dir, &model.valid(), &config.model)?;
+    let seconds = start.elapsed().as_secs_f64();
+    let summary = TrainSummary {
+        epochs: epoch,
+        steps: step,
+        train_frames: items.len(),
+        val_frames: val.items().len(),
+        checkpoint: final_dir,
+        validation,
+        seconds,
+        steps_per_second: (step - steps_at_start) as f64 / seconds.max(1e-9),
+    };
+    write_json_atomic(&run.join("summary.json"), &summary)?;
+    Ok(summary)
+}
+
+/// Writes the CSV logs and `curves.png`.
+fn write_curves(
+    run: &Path,
+    loss_header: &str,
+    log_rows: &[String],
+    val_rows: &[String],
+) -> Result<(), TrainError> {
+    write_csv(&run.join(TRAIN_LOG), loss_header, log_rows)?;
+    write_csv(&run.join(VALIDATION_LOG), VALIDATION_HEADER, val_rows)?;
+    let column = |rows: &[String], x: usize, y: usize| -> Vec<(f64, f64)> {
+        rows.iter()
+            .filter_map(|r| {
+                let f: Vec<&str> = r.split(',').collect();
+                Some((f.get(x)?.parse().ok()?, f.get(y)?.parse().ok()?))
+            })
+            .collect()
+    };
+    let mut series: Vec<Series> = LOSS_NAMES
+        .iter()
+        .enumerate()
+        .map(|(i, name)| Series {
+            name: format!("loss {name} / step"),
+            points: smooth(&column(log_rows, 0, 3 + i)),
+        })
+        .collect();
+    series.push(Series {
+        name: "val LET-AP@0.5 / epoch".into(),
+        points: column(val_rows, 0, 1),
+    });
+    series.push(Series {
+        name: "val 3D AP@0.5 / epoch".into(),
+        points: column(val_rows, 0, 2),
+    });
+    write_curves_png(&run.join("curves.png"), &series)
+}
+
+/// A running mean over 20 steps, so the curves show the trend.
+fn smooth(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    const WINDOW: usize = 20;
+    (0..points.len())
+        .map(|i| {
+            let lo = i.saturating_sub(WINDOW - 1);
+            let mean = points[lo..=i].iter().map(|p| p.1).sum::<f64>() / (i - lo + 1) as f64;
+            (points[i].0, mean)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ba2det_data::synth::{SynthConfig, generate_dataset};
+    use ba2det_model::DetectorConfig;
+
+    fn tiny_dataset(root: &Path) {
+        let synth = SynthConfig {
+            sequences: 2,
+            frames: 3,
+            scale: 0.25,
+            ..SynthConfig::default()
+        };
+        generate_dataset(&synth, root, &mut |_| {}).unwrap();
+    }
+
+    fn tiny_config() -> TrainingConfig {
+        TrainingConfig {
+            model: DetectorConfig {
+                input_width: 128,
+                input_height: 64,
+                neck_channels: 16,
+                head_channels: 16,
+                ..DetectorConfig::default()
+            },
+            data: crate::DataConfig {
+                batch_size: 2,
+                ..crate::DataConfig::default()
+            },
+            epochs: 1,
+            max_steps: Some(2),
+            ..TrainingConfig::default()
+        }
+    }
+
+    #[test]
+    fn a_short_run_writes_config_checkpoints_curves_and_resumes() {
+        let dir = tempfile::tempdir().unwrap();
+        let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+        tiny_dataset(&data);
+        let config = tiny_config();
+        let summary =
+            train_supervised(&run, &data, &config, &Device::default(), &TrainOptions::default()).unwrap();
+        assert_eq!(summary.steps, 2);
+        assert_eq!(summary.validation.len(), 1, "{summary:?}");
+        for file in [
+            "config.toml",
+            "train_log.csv",
+            "validation.csv",
+            "curves.png",
+            "model/model.safetensors",
+            "model/model.json",
+            "checkpoints/epoch-001/model.safetensors",
+            "checkpoints/latest.json",
+        ] {
+            assert!(run.join(file).is_file(), "missing {file}");
+        }
+        let resolved = TrainingConfig::from_toml_file(&run.join(RUN_CONFIG_FILE)).unwrap();
+        assert_eq!(resolved, config);
+        // Resuming a finished run trains no further but keeps the log.
+        let config2 = TrainingConfig {
+            epochs: 2,
+            max_steps: Some(3),
+            ..config
+        };
+        let options = TrainOptions {
+            resume: true,
+            ..TrainOptions::default()
+        };
+        let resumed = train_supervised(&run, &data, &config2, &Device::default(), &options).unwrap();
+        assert_eq!(resumed.steps, 3, "{resumed:?}");
+        assert_eq!(read_csv_rows(&run.join(TRAIN_LOG)).len(), 3);
+    }
+
+    #[test]
+    fn a_corrupt_image_stops_the_run_naming_it_or_is_skipped() {
+        let dir = tempfile::tempdir().unwrap();
+        let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+        tiny_dataset(&data);
+        let bad = data.join("image_02/0000/000001.png");
+        std::fs::write(&bad, b"not a png").unwrap();
+        let config = TrainingConfig {
+            max_steps: Some(3),
+            ..tiny_config()
+        };
+        let err =
+            train_supervised(&run, &data, &config, &Device::default(), &TrainOptions::default()).unwrap_err();
+        assert!(err.to_string().contains("image_02/0000/000001.png"), "{err}");
+        let options = TrainOptions {
+            skip_bad: true,
+            ..TrainOptions::default()
+        };
+        let summary = train_supervised(&run, &data, &config, &Device::default(), &options).unwrap();
+        assert!(summary.steps >= 1, "{summary:?}");
+    }
+}

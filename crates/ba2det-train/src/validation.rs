@@ -1,0 +1,119 @@
+//! Per-epoch validation: decode the held-out frames and score them with `ba2det-eval` (cars within the
+//! configured distance: LET-AP@0.5 and 3D AP@0.5, Waymo-style, the figures the BA²-Det paper reports).
+
+use ba2det_data::kitti::{KittiObject, ObjectClass};
+use ba2det_eval::{EvalConfig, FrameKey, Frames, GtObject, WaymoMatch, evaluate};
+use ba2det_model::{DecodeConfig, Detection, Detector, DetectorConfig, decode};
+use burn::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::TrainError;
+use crate::batcher::{DetectionBatcher, LoadedItem};
+use crate::dataset::DetectionItem;
+
+/// The validation figures of one epoch (fractions in [0, 1]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidationMetrics {
+    /// Waymo-style LET-AP at LET-IoU 0.5, cars.
+    pub let_ap: f64,
+    /// Waymo-style 3D AP at IoU 0.5, cars.
+    pub ap3d_05: f64,
+    /// Frames scored.
+    pub frames: usize,
+    /// Ground-truth cars scored.
+    pub gt_objects: usize,
+    /// Predictions scored.
+    pub predictions: usize,
+}
+
+/// Turns detections on the network input back into KITTI objects of the original image.
+pub fn detections_to_kitti(
+    dets: &[Detection],
+    model: &DetectorConfig,
+    scale: (f64, f64),
+) -> Vec<KittiObject> {
+    dets.iter()
+        .filter_map(|d| {
+            let class = ObjectClass::parse(&model.classes.get(d.class)?.name)?;
+            let bbox = d.box2d.scaled(1.0 / scale.0, 1.0 / scale.1);
+            let mut o = KittiObject::new_3d(class, bbox, &d.box3d);
+            o.score = Some(d.score);
+            Some(o)
+        })
+        .collect()
+}
+
+/// Runs `model` on items (without augmentation) and returns each frame's KITTI-format detections.
+///
+/// # Errors
+/// Image errors naming the file; model readback errors.
+pub fn predict_items(
+    model: &Detector,
+    batcher: &DetectionBatcher,
+    items: &[DetectionItem],
+    decode_config: &DecodeConfig,
+    batch_size: usize,
+    device: &Device,
+) -> Result<Vec<Vec<KittiObject>>, TrainError> {
+    let mut out = Vec::with_capacity(items.len());
+    for chunk in items.chunks(batch_size.max(1)) {
+        let loaded: Vec<LoadedItem> = chunk
+            .iter()
+            .map(|i| batcher.load(i, None))
+            .collect::<Result<_, _>>()?;
+        let batch = batcher.batch(&loaded, device)?;
+        let cameras: Vec<_> = loaded.iter().map(|l| l.camera).collect();
+        let dets = decode(
+            model.forward(batch.images),
+            &batcher.model,
+            &cameras,
+            decode_config,
+        )?;
+        for (d, l) in dets.iter().zip(&loaded) {
+            out.push(detections_to_kitti(d, &batcher.model, l.scale));
+        }
+    }
+    Ok(out)
+}
+
+/// Scores predictions against the items' labels: cars within `max_distance` metres.
+pub fn score(
+    items: &[DetectionItem],
+    predictions: &[Vec<KittiObject>],
+    max_distance: f64,
+) -> ValidationMetrics {
+    let mut gt: Frames<GtObject> = Frames::new();
+    let mut pred: Frames<KittiObject> = Frames::new();
+    for (item, p) in items.iter().zip(predictions) {
+        let key = FrameKey::new(item.sequence.clone(), item.frame);
+        gt.insert(
+            key.clone(),
+            item.objects.iter().cloned().map(GtObject::new).collect(),
+        );
+        pred.insert(key, p.clone());
+    }
+    let config = EvalConfig {
+        max_distance: Some(max_distance),
+        ..EvalConfig::default().for_class(ObjectClass::Car)
+    };
+    let report = evaluate(&gt, &pred, &config);
+    let find = |matching: WaymoMatch| {
+        report
+            .waymo
+            .results
+            .iter()
+            .find(|r| {
+                r.matching == matching
+                    && (r.iou_threshold - 0.5).abs() < 1e-9
+                    && r.breakdown == ba2det_eval::Breakdown::All
+            })
+            .map_or(0.0, |r| r.ap.max(0.0))
+    };
+    ValidationMetrics {
+        let_ap: find(WaymoMatch::Let),
+        ap3d_05: find(WaymoMatch::Iou3d),
+        frames: report.summary.frames,
+        gt_objects: report.summary.gt_objects,
+        predictions: report.summary.predictions,
+    }
+}
