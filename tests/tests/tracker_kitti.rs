@@ -14,6 +14,9 @@
 //! the last time it was tracked. Run with `--nocapture` to see the figures:
 //! `cargo test --release -p ba2det-tests --test tracker_kitti -- --nocapture`.
 
+// Helpers outside `#[test]` functions are test code too: a failed read should fail the test loudly.
+#![allow(clippy::unwrap_used)]
+
 use std::collections::HashMap;
 use std::path::Path;
 

@@ -57,16 +57,32 @@ pub enum DatasetError {
 impl DatasetError {
     /// An [`DatasetError::Io`] for `path`.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+        Self::Io {
+            path: path.into(),
+            source,
+        }
     }
 
     /// A [`DatasetError::Parse`] for `path`, 1-based `line`, and `field`.
-    pub fn parse(path: impl Into<PathBuf>, line: usize, field: impl Into<String>, reason: impl Into<String>) -> Self {
-        Self::Parse { path: path.into(), line, field: field.into(), reason: reason.into() }
+    pub fn parse(
+        path: impl Into<PathBuf>,
+        line: usize,
+        field: impl Into<String>,
+        reason: impl Into<String>,
+    ) -> Self {
+        Self::Parse {
+            path: path.into(),
+            line,
+            field: field.into(),
+            reason: reason.into(),
+        }
     }
 
     /// A [`DatasetError::Invalid`] for `path`.
     pub fn invalid(path: impl Into<PathBuf>, reason: impl Into<String>) -> Self {
-        Self::Invalid { path: path.into(), reason: reason.into() }
+        Self::Invalid {
+            path: path.into(),
+            reason: reason.into(),
+        }
     }
 }

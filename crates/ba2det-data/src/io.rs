@@ -41,7 +41,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
 /// # Errors
 /// [`DatasetError::Json`] when serialisation fails, [`DatasetError::Io`] when writing fails.
 pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), DatasetError> {
-    let bytes = serde_json::to_vec_pretty(value).map_err(|e| DatasetError::Json { path: path.into(), source: e })?;
+    let bytes = serde_json::to_vec_pretty(value).map_err(|e| DatasetError::Json {
+        path: path.into(),
+        source: e,
+    })?;
     write_atomic(path, &bytes)
 }
 
@@ -51,7 +54,10 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<
 /// [`DatasetError::Io`] or [`DatasetError::Json`] naming the path.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, DatasetError> {
     let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| DatasetError::Json { path: path.into(), source: e })
+    serde_json::from_slice(&bytes).map_err(|e| DatasetError::Json {
+        path: path.into(),
+        source: e,
+    })
 }
 
 /// Encodes an RGB image as PNG and writes it atomically.
@@ -62,7 +68,10 @@ pub fn write_png_atomic(path: &Path, image: &image::RgbImage) -> Result<(), Data
     let mut bytes = Vec::new();
     image
         .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| DatasetError::Image { path: path.into(), source: e })?;
+        .map_err(|e| DatasetError::Image {
+            path: path.into(),
+            source: e,
+        })?;
     write_atomic(path, &bytes)
 }
 
@@ -77,7 +86,10 @@ mod tests {
         write_atomic(&path, b"hello").unwrap();
         write_atomic(&path, b"world").unwrap();
         assert_eq!(std::fs::read(&path).unwrap(), b"world");
-        let names: Vec<_> = std::fs::read_dir(path.parent().unwrap()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(path.parent().unwrap())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 1, "{names:?}");
     }
 

@@ -77,7 +77,11 @@ impl Box2d {
     pub fn iou(&self, other: &Self) -> f64 {
         let inter = self.intersection(other).map_or(0.0, |b| b.area());
         let union = self.area() + other.area() - inter;
-        if union <= 0.0 { 0.0 } else { (inter / union).clamp(0.0, 1.0) }
+        if union <= 0.0 {
+            0.0
+        } else {
+            (inter / union).clamp(0.0, 1.0)
+        }
     }
 
     /// This box clipped to an image of the given size (pixel-centre convention: `[0, width − 1]`), or `None`

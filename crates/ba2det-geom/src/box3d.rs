@@ -35,7 +35,11 @@ pub struct Dimensions {
 impl Dimensions {
     /// Dimensions from height, width, length.
     pub fn new(height: f64, width: f64, length: f64) -> Self {
-        Self { height, width, length }
+        Self {
+            height,
+            width,
+            length,
+        }
     }
 
     /// Volume, cubic metres.
@@ -58,13 +62,21 @@ pub struct Box3d {
 impl Box3d {
     /// A box from its bottom centre, size and yaw.
     pub fn new(bottom_center: Point3<f64>, dimensions: Dimensions, yaw: f64) -> Self {
-        Self { bottom_center, dimensions, yaw }
+        Self {
+            bottom_center,
+            dimensions,
+            yaw,
+        }
     }
 
     /// A box from its geometric centre (the middle of the box, half a height above the bottom).
     pub fn from_center(center: Point3<f64>, dimensions: Dimensions, yaw: f64) -> Self {
         let bottom_center = center + Vector3::new(0.0, 0.5 * dimensions.height, 0.0);
-        Self { bottom_center, dimensions, yaw }
+        Self {
+            bottom_center,
+            dimensions,
+            yaw,
+        }
     }
 
     /// The geometric centre.
@@ -84,7 +96,11 @@ impl Box3d {
 
     /// The 8 corners in the camera frame, KITTI devkit order (0–3 bottom, 4–7 top).
     pub fn corners(&self) -> [Point3<f64>; 8] {
-        let Dimensions { height: h, width: w, length: l } = self.dimensions;
+        let Dimensions {
+            height: h,
+            width: w,
+            length: l,
+        } = self.dimensions;
         let xs = [l, l, -l, -l, l, l, -l, -l].map(|v| 0.5 * v);
         let ys = [0.0, 0.0, 0.0, 0.0, -h, -h, -h, -h];
         let zs = [w, -w, -w, w, w, -w, -w, w].map(|v| 0.5 * v);
@@ -101,13 +117,20 @@ impl Box3d {
 
     /// Vertical extent `(top_y, bottom_y)` with `top_y < bottom_y` (y points down).
     pub fn y_range(&self) -> (f64, f64) {
-        (self.bottom_center.y - self.dimensions.height, self.bottom_center.y)
+        (
+            self.bottom_center.y - self.dimensions.height,
+            self.bottom_center.y,
+        )
     }
 
     /// Whether a point (camera frame) is inside the box, with `margin` metres of slack on every side.
     pub fn contains(&self, point: &Point3<f64>, margin: f64) -> bool {
         let local = rotation_about_y(self.yaw).inverse() * (point - self.bottom_center);
-        let Dimensions { height, width, length } = self.dimensions;
+        let Dimensions {
+            height,
+            width,
+            length,
+        } = self.dimensions;
         local.x.abs() <= 0.5 * length + margin
             && local.z.abs() <= 0.5 * width + margin
             && local.y <= margin
@@ -126,11 +149,26 @@ impl Box3d {
 
     /// Pixels of the corners in front of the near plane plus the points where the box's 12 edges cross it.
     pub fn projected_outline(&self, camera: &PinholeCamera) -> Vec<Point2<f64>> {
-        const EDGES: [(usize, usize); 12] =
-            [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7)];
+        const EDGES: [(usize, usize); 12] = [
+            (0, 1),
+            (1, 2),
+            (2, 3),
+            (3, 0),
+            (4, 5),
+            (5, 6),
+            (6, 7),
+            (7, 4),
+            (0, 4),
+            (1, 5),
+            (2, 6),
+            (3, 7),
+        ];
         let near = crate::camera::MIN_PROJECTION_DEPTH * 10.0 - camera.offset.z;
         let corners = self.corners();
-        let mut pixels: Vec<Point2<f64>> = corners.iter().filter_map(|c| (c.z >= near).then(|| camera.project(c)).flatten()).collect();
+        let mut pixels: Vec<Point2<f64>> = corners
+            .iter()
+            .filter_map(|c| (c.z >= near).then(|| camera.project(c)).flatten())
+            .collect();
         for (a, b) in EDGES {
             let (pa, pb) = (corners[a], corners[b]);
             if (pa.z - near) * (pb.z - near) < 0.0 {
@@ -152,7 +190,11 @@ impl Box3d {
         let bottom_center = other_from_this.transform_point(&self.bottom_center);
         let heading = other_from_this.transform_vector(&self.heading());
         let yaw = (-heading.z).atan2(heading.x);
-        Self { bottom_center, dimensions: self.dimensions, yaw }
+        Self {
+            bottom_center,
+            dimensions: self.dimensions,
+            yaw,
+        }
     }
 
     /// The box mirrored by `x' = −x` (for horizontal-flip augmentation): yaw becomes `π − yaw`.
@@ -185,14 +227,22 @@ mod tests {
     use proptest::prelude::*;
 
     fn car() -> Box3d {
-        Box3d::new(Point3::new(-0.65, 1.71, 46.70), Dimensions::new(1.65, 1.67, 3.64), -1.59)
+        Box3d::new(
+            Point3::new(-0.65, 1.71, 46.70),
+            Dimensions::new(1.65, 1.67, 3.64),
+            -1.59,
+        )
     }
 
     #[test]
     fn alpha_matches_a_real_kitti_label_line() {
         // "Car 0.00 0 -1.58 587.01 173.33 614.12 200.12 1.65 1.67 3.64 -0.65 1.71 46.70 -1.59" (KITTI object)
         assert!((car().alpha() - -1.58).abs() < 0.01, "alpha = {}", car().alpha());
-        assert_relative_eq!(yaw_from_alpha(car().alpha(), &car().bottom_center), -1.59, epsilon = 1e-12);
+        assert_relative_eq!(
+            yaw_from_alpha(car().alpha(), &car().bottom_center),
+            -1.59,
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -200,7 +250,18 @@ mod tests {
         // P2 of KITTI object 000000-style calibration; the label bbox above was made with the real one, so allow
         // a few pixels.
         let p2 = Matrix3x4::new(
-            721.5377, 0.0, 609.5593, 44.85728, 0.0, 721.5377, 172.854, 0.2163791, 0.0, 0.0, 1.0, 0.002745884,
+            721.5377,
+            0.0,
+            609.5593,
+            44.85728,
+            0.0,
+            721.5377,
+            172.854,
+            0.2163791,
+            0.0,
+            0.0,
+            1.0,
+            0.002745884,
         );
         let cam = PinholeCamera::from_projection_matrix(&p2, 1242, 375).unwrap();
         let b = car().project_to_image(&cam).unwrap();
@@ -220,7 +281,16 @@ mod tests {
 
     #[test]
     fn a_box_around_the_camera_still_projects_to_the_whole_image() {
-        let cam = PinholeCamera::new(crate::Intrinsics { fx: 700.0, fy: 700.0, cx: 620.0, cy: 187.0 }, 1242, 375);
+        let cam = PinholeCamera::new(
+            crate::Intrinsics {
+                fx: 700.0,
+                fy: 700.0,
+                cx: 620.0,
+                cy: 187.0,
+            },
+            1242,
+            375,
+        );
         let b = Box3d::new(Point3::new(0.0, 1.0, 0.5), Dimensions::new(3.0, 3.0, 5.0), 0.0);
         let p = b.project_to_image(&cam).unwrap();
         assert_relative_eq!(p.x1, 0.0);

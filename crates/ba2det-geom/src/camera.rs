@@ -60,7 +60,12 @@ pub struct PinholeCamera {
 impl PinholeCamera {
     /// A camera with no offset from the reference frame.
     pub fn new(intrinsics: Intrinsics, width: u32, height: u32) -> Self {
-        Self { intrinsics, offset: Vector3::zeros(), width, height }
+        Self {
+            intrinsics,
+            offset: Vector3::zeros(),
+            width,
+            height,
+        }
     }
 
     /// Decomposes a KITTI projection matrix `P = K [I | t]` (for example `P2`).
@@ -68,7 +73,11 @@ impl PinholeCamera {
     /// # Errors
     /// [`GeometryError::Invalid`] when `P` is not of that form: non-positive focal lengths, a non-zero skew or
     /// `P[1][0]`, `P[2][0..3] ≠ (0, 0, 1)`, or non-finite entries.
-    pub fn from_projection_matrix(p: &Matrix3x4<f64>, width: u32, height: u32) -> Result<Self, GeometryError> {
+    pub fn from_projection_matrix(
+        p: &Matrix3x4<f64>,
+        width: u32,
+        height: u32,
+    ) -> Result<Self, GeometryError> {
         let invalid = |why: &str| GeometryError::Invalid {
             what: "KITTI projection matrix",
             value: format!("{why}: P = {:?}", p.as_slice()),
@@ -90,7 +99,12 @@ impl PinholeCamera {
         let intrinsics = Intrinsics { fx, fy, cx, cy };
         let k_inv = Matrix3::new(1.0 / fx, 0.0, -cx / fx, 0.0, 1.0 / fy, -cy / fy, 0.0, 0.0, 1.0);
         let offset = k_inv * Vector3::new(p[(0, 3)], p[(1, 3)], p[(2, 3)]);
-        Ok(Self { intrinsics, offset, width, height })
+        Ok(Self {
+            intrinsics,
+            offset,
+            width,
+            height,
+        })
     }
 
     /// The projection matrix `P = K [I | t]`.
@@ -150,14 +164,20 @@ impl PinholeCamera {
     /// [`GeometryError::Invalid`] when `scale` is not positive and finite, or the new image would be empty.
     pub fn scaled(&self, scale: f64) -> Result<Self, GeometryError> {
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(GeometryError::Invalid { what: "image scale", value: format!("{scale}") });
+            return Err(GeometryError::Invalid {
+                what: "image scale",
+                value: format!("{scale}"),
+            });
         }
         let width = (self.width as f64 * scale).round() as u32;
         let height = (self.height as f64 * scale).round() as u32;
         if width == 0 || height == 0 {
             return Err(GeometryError::Invalid {
                 what: "image scale",
-                value: format!("{scale} turns {}x{} into {width}x{height}", self.width, self.height),
+                value: format!(
+                    "{scale} turns {}x{} into {width}x{height}",
+                    self.width, self.height
+                ),
             });
         }
         let sx = width as f64 / self.width as f64;
@@ -169,7 +189,12 @@ impl PinholeCamera {
             cx: (k.cx + 0.5) * sx - 0.5,
             cy: (k.cy + 0.5) * sy - 0.5,
         };
-        Ok(Self { intrinsics, offset: self.offset, width, height })
+        Ok(Self {
+            intrinsics,
+            offset: self.offset,
+            width,
+            height,
+        })
     }
 
     /// The camera of the horizontally mirrored image (`u' = width − 1 − u`), for a scene mirrored by `x' = −x`.
@@ -177,9 +202,16 @@ impl PinholeCamera {
     /// With both mirrored, `flipped.project(mirror(p)) = mirror_pixel(self.project(p))`.
     pub fn flipped_horizontally(&self) -> Self {
         let k = &self.intrinsics;
-        let intrinsics = Intrinsics { cx: self.width as f64 - 1.0 - k.cx, ..*k };
+        let intrinsics = Intrinsics {
+            cx: self.width as f64 - 1.0 - k.cx,
+            ..*k
+        };
         let offset = Vector3::new(-self.offset.x, self.offset.y, self.offset.z);
-        Self { intrinsics, offset, ..*self }
+        Self {
+            intrinsics,
+            offset,
+            ..*self
+        }
     }
 }
 
@@ -192,9 +224,18 @@ mod tests {
     /// P2 of KITTI tracking sequence 0000.
     fn kitti_p2() -> Matrix3x4<f64> {
         Matrix3x4::new(
-            7.215377e+02, 0.0, 6.095593e+02, 4.485728e+01,
-            0.0, 7.215377e+02, 1.728540e+02, 2.163791e-01,
-            0.0, 0.0, 1.0, 2.745884e-03,
+            7.215377e+02,
+            0.0,
+            6.095593e+02,
+            4.485728e+01,
+            0.0,
+            7.215377e+02,
+            1.728540e+02,
+            2.163791e-01,
+            0.0,
+            0.0,
+            1.0,
+            2.745884e-03,
         )
     }
 
@@ -203,7 +244,11 @@ mod tests {
         let cam = PinholeCamera::from_projection_matrix(&kitti_p2(), 1242, 375).unwrap();
         assert_relative_eq!(cam.intrinsics.fx, 721.5377, epsilon = 1e-9);
         // t.x = (p03 − cx·tz) / fx ≈ 0.06 m: the left colour camera sits 6 cm right of camera 0.
-        assert_relative_eq!(cam.offset.x, (44.85728 - 609.5593 * 2.745884e-3) / 721.5377, epsilon = 1e-12);
+        assert_relative_eq!(
+            cam.offset.x,
+            (44.85728 - 609.5593 * 2.745884e-3) / 721.5377,
+            epsilon = 1e-12
+        );
         assert_relative_eq!(cam.projection_matrix(), kitti_p2(), epsilon = 1e-9);
     }
 

@@ -38,7 +38,11 @@ pub fn iou_3d(a: &Box3d, b: &Box3d) -> f64 {
 }
 
 fn ratio(inter: f64, union: f64) -> f64 {
-    if union <= 0.0 || !inter.is_finite() || !union.is_finite() { 0.0 } else { (inter / union).clamp(0.0, 1.0) }
+    if union <= 0.0 || !inter.is_finite() || !union.is_finite() {
+        0.0
+    } else {
+        (inter / union).clamp(0.0, 1.0)
+    }
 }
 
 #[cfg(test)]
@@ -56,9 +60,17 @@ mod tests {
 
     #[test]
     fn unit_squares_rotated_45_degrees_have_bev_iou_one_over_root_two() {
-        assert_relative_eq!(bev_iou(&unit_cube(0.0), &unit_cube(FRAC_PI_4)), FRAC_1_SQRT_2, epsilon = 1e-12);
+        assert_relative_eq!(
+            bev_iou(&unit_cube(0.0), &unit_cube(FRAC_PI_4)),
+            FRAC_1_SQRT_2,
+            epsilon = 1e-12
+        );
         // Same height and base: 3D IoU equals BEV IoU.
-        assert_relative_eq!(iou_3d(&unit_cube(0.0), &unit_cube(FRAC_PI_4)), FRAC_1_SQRT_2, epsilon = 1e-12);
+        assert_relative_eq!(
+            iou_3d(&unit_cube(0.0), &unit_cube(FRAC_PI_4)),
+            FRAC_1_SQRT_2,
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -89,7 +101,9 @@ mod tests {
             (0.5..3.0f64, 0.5..3.0f64, 0.5..6.0f64),
             -3.2..3.2f64,
         )
-            .prop_map(|(x, y, z, (h, w, l), yaw)| Box3d::new(Point3::new(x, y, z), Dimensions::new(h, w, l), yaw))
+            .prop_map(|(x, y, z, (h, w, l), yaw)| {
+                Box3d::new(Point3::new(x, y, z), Dimensions::new(h, w, l), yaw)
+            })
     }
 
     proptest! {

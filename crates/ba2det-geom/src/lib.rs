@@ -37,20 +37,20 @@ pub mod polygon;
 pub mod pose;
 pub mod reconstruction;
 pub mod sfm;
+pub mod track2d;
 pub mod track3d;
 pub mod triangulation;
-pub mod track2d;
 
 pub use box2d::Box2d;
 pub use box3d::{Box3d, Dimensions, alpha_from_yaw, yaw_from_alpha};
 pub use camera::{Intrinsics, PinholeCamera};
-pub use track3d::{Detection3d, TrackedBox, Tracker3d, TrackerConfig};
-pub use object_ba::{ObjectBaConfig, ObjectBaResult, ObjectTrack, refine_object_track};
 pub use error::GeometryError;
-pub use reconstruction::{
-    Plane, PointObservation, PointStatus, ReconstructedFrame, Reconstruction, ScaleSource, ScenePoint,
-};
+pub use object_ba::{ObjectBaConfig, ObjectBaResult, ObjectTrack, refine_object_track};
 pub use pose::{
     Camera, CameraFromCamera, CameraFromObject, CameraFromWorld, Object, Pose, World, WorldFromCamera,
     WorldFromObject,
 };
+pub use reconstruction::{
+    Plane, PointObservation, PointStatus, ReconstructedFrame, Reconstruction, ScaleSource, ScenePoint,
+};
+pub use track3d::{Detection3d, TrackedBox, Tracker3d, TrackerConfig};

@@ -84,7 +84,11 @@ pub fn intersection_area(a: &[Point2<f64>], b: &[Point2<f64>]) -> f64 {
 
 /// The convex hull of a point set (Andrew's monotone chain), counter-clockwise, without collinear points.
 pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
-    let mut pts: Vec<Point2<f64>> = points.iter().copied().filter(|p| p.x.is_finite() && p.y.is_finite()).collect();
+    let mut pts: Vec<Point2<f64>> = points
+        .iter()
+        .copied()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .collect();
     pts.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
     pts.dedup();
     if pts.len() < 3 {
@@ -93,8 +97,11 @@ pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     let mut hull: Vec<Point2<f64>> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &Point2<f64>>> =
-            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &Point2<f64>>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
         for p in iter {
             while hull.len() >= start + 2 && side(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 0.0 {
                 hull.pop();
@@ -127,7 +134,11 @@ mod tests {
         let b = square(0.0, 0.5, std::f64::consts::FRAC_PI_4);
         let inter = convex_intersection(&a, &b);
         assert_eq!(inter.len(), 8, "{inter:?}");
-        assert_relative_eq!(area(&inter), 2.0 * (std::f64::consts::SQRT_2 - 1.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            area(&inter),
+            2.0 * (std::f64::consts::SQRT_2 - 1.0),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -144,7 +155,11 @@ mod tests {
         let b = square(0.5, 1.0, 0.0);
         let mut a_ccw = a.clone();
         a_ccw.reverse();
-        assert_relative_eq!(intersection_area(&a, &b), intersection_area(&a_ccw, &b), epsilon = 1e-12);
+        assert_relative_eq!(
+            intersection_area(&a, &b),
+            intersection_area(&a_ccw, &b),
+            epsilon = 1e-12
+        );
     }
 
     #[test]

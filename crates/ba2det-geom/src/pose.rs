@@ -16,7 +16,9 @@ use std::fmt;
 use std::marker::PhantomData;
 use std::ops::Mul;
 
-use nalgebra::{Isometry3, Matrix3, Matrix3x4, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix3x4, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::GeometryError;
@@ -58,7 +60,10 @@ impl<To, From> Pose<To, From> {
 
     /// Wraps an isometry that maps `From` coordinates to `To` coordinates.
     pub fn from_isometry(iso: Isometry3<f64>) -> Self {
-        Self { iso, _frames: PhantomData }
+        Self {
+            iso,
+            _frames: PhantomData,
+        }
     }
 
     /// Builds the transform `p_to = rotation · p_from + translation`.
@@ -86,7 +91,11 @@ impl<To, From> Pose<To, From> {
             });
         }
         let near = Rotation3::from_matrix_unchecked(r);
-        let rotation = if orthonormal_error < 1e-12 { near } else { Rotation3::from_matrix_eps(&r, 1e-15, 100, near) };
+        let rotation = if orthonormal_error < 1e-12 {
+            near
+        } else {
+            Rotation3::from_matrix_eps(&r, 1e-15, 100, near)
+        };
         let translation = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
         Ok(Self::from_parts(rotation, translation))
     }
@@ -262,12 +271,13 @@ mod tests {
     use proptest::prelude::*;
 
     fn pose_strategy() -> impl Strategy<Value = CameraFromWorld> {
-        (prop::array::uniform3(-3.0..3.0f64), prop::array::uniform3(-50.0..50.0f64)).prop_map(|(w, t)| {
-            CameraFromWorld::from_parts(
-                Rotation3::from_scaled_axis(Vector3::from(w)),
-                Vector3::from(t),
-            )
-        })
+        (
+            prop::array::uniform3(-3.0..3.0f64),
+            prop::array::uniform3(-50.0..50.0f64),
+        )
+            .prop_map(|(w, t)| {
+                CameraFromWorld::from_parts(Rotation3::from_scaled_axis(Vector3::from(w)), Vector3::from(t))
+            })
     }
 
     proptest! {
@@ -304,8 +314,10 @@ mod tests {
 
     #[test]
     fn composition_chains_frames() {
-        let world_from_camera = WorldFromCamera::from_parts(rotation_about_y(0.3), Vector3::new(1.0, 0.0, 5.0));
-        let camera_from_object = CameraFromObject::from_parts(rotation_about_y(-0.2), Vector3::new(2.0, 1.5, 10.0));
+        let world_from_camera =
+            WorldFromCamera::from_parts(rotation_about_y(0.3), Vector3::new(1.0, 0.0, 5.0));
+        let camera_from_object =
+            CameraFromObject::from_parts(rotation_about_y(-0.2), Vector3::new(2.0, 1.5, 10.0));
         let world_from_object: WorldFromObject = world_from_camera * camera_from_object;
         let p = Point3::new(0.5, -0.2, 0.1);
         let direct = world_from_object.transform_point(&p);
@@ -333,8 +345,15 @@ mod tests {
     #[test]
     fn retract_with_zero_is_identity_and_small_step_moves() {
         let pose = CameraFromWorld::from_parts(rotation_about_y(0.4), Vector3::new(1.0, 2.0, 3.0));
-        assert_eq!(pose.retract(&Vector6::zeros()).to_homogeneous(), pose.to_homogeneous());
+        assert_eq!(
+            pose.retract(&Vector6::zeros()).to_homogeneous(),
+            pose.to_homogeneous()
+        );
         let moved = pose.retract(&Vector6::new(0.0, 0.0, 0.0, 0.1, 0.0, 0.0));
-        assert_relative_eq!(moved.translation() - pose.translation(), Vector3::new(0.1, 0.0, 0.0), epsilon = 1e-12);
+        assert_relative_eq!(
+            moved.translation() - pose.translation(),
+            Vector3::new(0.1, 0.0, 0.0),
+            epsilon = 1e-12
+        );
     }
 }

@@ -112,6 +112,9 @@ impl Reconstruction {
 
     /// Number of registered frames.
     pub fn registered_frames(&self) -> usize {
-        self.frames.iter().filter(|f| f.camera_from_world.is_some()).count()
+        self.frames
+            .iter()
+            .filter(|f| f.camera_from_world.is_some())
+            .count()
     }
 }

@@ -262,15 +262,20 @@ mod tests {
     use super::*;
     use crate::cluster::synthetic::{SceneConfig, SyntheticScene};
 
-    fn without_ids(scene: &SyntheticScene) -> Vec<Vec<LabelledBox>> {
+    /// The scene's boxes with only every `stride`-th frame kept (faster apparent motion), with or without ids.
+    fn boxes(scene: &SyntheticScene, stride: usize, ids: bool) -> Vec<Vec<LabelledBox>> {
         scene
             .boxes_per_frame
             .iter()
-            .map(|boxes| {
+            .enumerate()
+            .map(|(f, boxes)| {
+                if f % stride != 0 {
+                    return Vec::new();
+                }
                 boxes
                     .iter()
                     .map(|b| LabelledBox {
-                        track_id: None,
+                        track_id: b.track_id.filter(|_| ids),
                         ..b.clone()
                     })
                     .collect()
@@ -278,8 +283,8 @@ mod tests {
             .collect()
     }
 
-    /// Fraction of consecutive box pairs of every GT track that the tracker put in the same track.
-    fn link_accuracy(scene: &SyntheticScene, tracks: &[Track2d]) -> f64 {
+    /// Fraction of consecutive box pairs of every GT track (`truth`: the boxes with ids) that `tracks` link.
+    fn link_accuracy(truth: &[Vec<LabelledBox>], scene: &SyntheticScene, tracks: &[Track2d]) -> f64 {
         let mut owner = std::collections::HashMap::new();
         for t in tracks {
             for b in &t.boxes {
@@ -287,12 +292,8 @@ mod tests {
             }
         }
         let (mut right, mut total) = (0usize, 0usize);
-        for truth in link_tracks(
-            &scene.boxes_per_frame,
-            &scene.reconstruction,
-            &TrackerConfig::default(),
-        ) {
-            for pair in truth.boxes.windows(2) {
+        for track in link_tracks(truth, &scene.reconstruction, &TrackerConfig::default()) {
+            for pair in track.boxes.windows(2) {
                 total += 1;
                 right += usize::from(owner.get(&pair[0]) == owner.get(&pair[1]));
             }
@@ -325,24 +326,30 @@ mod tests {
     #[test]
     fn camera_motion_prediction_links_boxes_without_ids() {
         let scene = SyntheticScene::generate(&SceneConfig::default()).unwrap();
-        let unlabelled = without_ids(&scene);
-        let predicted = link_tracks(&unlabelled, &scene.reconstruction, &TrackerConfig::default());
-        let accuracy = link_accuracy(&scene, &predicted);
         let static_config = TrackerConfig {
             prediction: MotionPrediction::None,
             ..TrackerConfig::default()
         };
-        let plain = link_tracks(&unlabelled, &scene.reconstruction, &static_config);
-        let plain_accuracy = link_accuracy(&scene, &plain);
-        println!("linked pairs: camera motion {accuracy:.4}, no prediction {plain_accuracy:.4}");
-        assert!(
-            accuracy >= 0.95,
-            "camera-motion tracker links {accuracy:.3} of consecutive pairs"
-        );
-        assert!(
-            accuracy >= plain_accuracy,
-            "prediction {accuracy:.3} should not be worse than no prediction {plain_accuracy:.3}"
-        );
+        // Every frame (1 m of travel), and every third frame (3 m: boxes near the border jump).
+        for (stride, floor) in [(1, 0.98), (3, 0.9)] {
+            let truth = boxes(&scene, stride, true);
+            let unlabelled = boxes(&scene, stride, false);
+            let predicted = link_tracks(&unlabelled, &scene.reconstruction, &TrackerConfig::default());
+            let accuracy = link_accuracy(&truth, &scene, &predicted);
+            let plain = link_tracks(&unlabelled, &scene.reconstruction, &static_config);
+            let plain_accuracy = link_accuracy(&truth, &scene, &plain);
+            println!(
+                "stride {stride}: linked pairs with camera motion {accuracy:.4}, without {plain_accuracy:.4}"
+            );
+            assert!(
+                accuracy >= floor,
+                "stride {stride}: camera-motion tracker links {accuracy:.3} of consecutive pairs"
+            );
+            assert!(
+                accuracy >= plain_accuracy,
+                "stride {stride}: prediction {accuracy:.3} should not be worse than none {plain_accuracy:.3}"
+            );
+        }
     }
 
     #[test]

@@ -29,3 +29,6 @@ pub use error::TrainError;
 pub use inference::Predictor;
 pub use training::{TrainOptions, TrainSummary, train_supervised};
 pub use validation::ValidationMetrics;
+
+#[cfg(all(test, feature = "flex", any(feature = "ndarray", feature = "wgpu")))]
+mod backend_parity;

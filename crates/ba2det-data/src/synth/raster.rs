@@ -100,7 +100,11 @@ impl ScreenTri {
         let dudy = (self.u_over_z.b - u * self.inv_z.b) * inv;
         let dvdy = (self.v_over_z.b - v * self.inv_z.b) * inv;
         let rho2 = (dudx * dudx + dvdx * dvdx).max(dudy * dudy + dvdy * dvdy) as f32;
-        if rho2 > 1e-12 { 0.5 * fast_log2(rho2) - LOD_BIAS } else { 0.0 }
+        if rho2 > 1e-12 {
+            0.5 * fast_log2(rho2) - LOD_BIAS
+        } else {
+            0.0
+        }
     }
 
     #[inline]
@@ -338,7 +342,9 @@ fn setup(
         object,
     };
     let lods = v.map(|p| tri.lod(p[0], p[1], p[2]));
-    let (lo, hi) = lods.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &l| (lo.min(l), hi.max(l)));
+    let (lo, hi) = lods
+        .iter()
+        .fold((f32::MAX, f32::MIN), |(lo, hi), &l| (lo.min(l), hi.max(l)));
     if lo.is_finite() && hi.is_finite() && hi - lo < CONSTANT_LOD_SPREAD {
         tri.constant_lod = Some(0.5 * (lo + hi));
     }

@@ -288,3 +288,89 @@ fn plausibility(
         ClusterOutcome::Object
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Box2d;
+    use crate::boxfit::BoxFitConfig;
+    use crate::cluster::local::tests::{block, one_frame};
+
+    fn one_track(reconstruction: &Reconstruction) -> (Vec<Vec<LabelledBox>>, Vec<Track2d>) {
+        let camera = &reconstruction.camera;
+        let pixels: Vec<_> = reconstruction
+            .points
+            .iter()
+            .filter_map(|p| camera.project(&p.position_in_world))
+            .collect();
+        let bbox = Box2d::enclosing(pixels.iter()).unwrap();
+        let boxes = vec![vec![LabelledBox {
+            bbox,
+            class: "Car".into(),
+            track_id: Some(7),
+        }]];
+        let tracks = vec![Track2d {
+            id: 0,
+            class: "Car".into(),
+            label_track_id: Some(7),
+            boxes: vec![BoxRef {
+                frame: 0,
+                box_index: 0,
+            }],
+        }];
+        (boxes, tracks)
+    }
+
+    #[test]
+    fn two_touching_cars_in_one_box_are_rejected_as_implausible() {
+        // Two cars parked side by side along x, 0.3 m apart: one component, 3.7 m wide.
+        let mut points = block(3.0, 14.0, 1.7, 4.2, 150, 3);
+        points.extend(
+            block(5.0, 14.0, 1.7, 4.2, 150, 4)
+                .into_iter()
+                .map(|p| p + nalgebra::Vector3::new(0.0, 0.0, 0.0)),
+        );
+        // The second car's side faces the camera too: fill it so the gap is bridged.
+        points.extend((0..30).map(|k| nalgebra::Point3::new(4.0, 1.0, 12.0 + 0.14 * k as f64)));
+        let reconstruction = one_frame(&points);
+        let (boxes, tracks) = one_track(&reconstruction);
+        let priors = BoxFitConfig::default().priors;
+        let objects = double_cluster(
+            &reconstruction,
+            &boxes,
+            &tracks,
+            &ClusterConfig::default(),
+            &priors,
+        );
+        assert_eq!(objects.len(), 1);
+        match objects[0].outcome {
+            ClusterOutcome::Implausible { length, width } => {
+                assert!(width > 2.4 && length > 3.5, "{length} × {width}")
+            }
+            other => panic!(
+                "expected an implausible cluster, got {other:?} with {} points",
+                objects[0].points.len()
+            ),
+        }
+    }
+
+    #[test]
+    fn one_car_is_a_plausible_object() {
+        let reconstruction = one_frame(&block(3.0, 14.0, 1.7, 4.2, 150, 5));
+        let (boxes, tracks) = one_track(&reconstruction);
+        let priors = BoxFitConfig::default().priors;
+        let objects = double_cluster(
+            &reconstruction,
+            &boxes,
+            &tracks,
+            &ClusterConfig::default(),
+            &priors,
+        );
+        assert_eq!(objects[0].outcome, ClusterOutcome::Object);
+        assert!(
+            objects[0].points.len() >= 140,
+            "{} points",
+            objects[0].points.len()
+        );
+    }
+}

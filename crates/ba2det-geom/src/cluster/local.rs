@@ -156,3 +156,122 @@ pub fn cluster_box(
         None => empty,
     }
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::cluster::synthetic::kitti_like_camera;
+    use crate::reconstruction::{PointObservation, ReconstructedFrame, ScaleSource, ScenePoint};
+    use crate::{CameraFromWorld, Plane};
+    use nalgebra::{Unit, Vector3};
+    use rand::{Rng, SeedableRng};
+
+    /// Points filling the faces of a `length` (along z) × `width` (along x) × 1.5 m block at `(x, z)`, on the
+    /// road at y = 1.65.
+    pub(crate) fn block(
+        x: f64,
+        z: f64,
+        width: f64,
+        length: f64,
+        count: usize,
+        seed: u64,
+    ) -> Vec<Point3<f64>> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..count)
+            .map(|k| {
+                let (a, b): (f64, f64) = (rng.random_range(-0.5..0.5), rng.random_range(0.25..1.5)); // body above the sills
+                match k % 2 {
+                    0 => Point3::new(x - 0.5 * width, 1.65 - b, z + a * length), // the side facing the camera
+                    _ => Point3::new(x + a * width, 1.65 - b, z - 0.5 * length), // the rear
+                }
+            })
+            .collect()
+    }
+
+    /// A one-frame reconstruction (camera at the origin) whose points are all observed in box 0.
+    pub(crate) fn one_frame(points: &[Point3<f64>]) -> Reconstruction {
+        let camera = kitti_like_camera();
+        let points = points
+            .iter()
+            .map(|p| ScenePoint {
+                position_in_world: *p,
+                observations: vec![PointObservation {
+                    frame: 0,
+                    pixel: camera.project(p).unwrap_or(nalgebra::Point2::origin()),
+                    box_index: Some(0),
+                }],
+                status: PointStatus::Static,
+                reprojection_rmse: 0.5,
+                intensity: 0,
+            })
+            .collect();
+        Reconstruction {
+            camera,
+            frames: vec![ReconstructedFrame {
+                index: 0,
+                camera_from_world: Some(CameraFromWorld::identity()),
+            }],
+            points,
+            ground_plane: Some(Plane {
+                normal: Unit::new_normalize(-Vector3::y()),
+                offset: 1.65,
+            }),
+            scale_source: ScaleSource::GivenPoses,
+        }
+    }
+
+    #[test]
+    fn the_nearest_filling_component_wins_over_a_car_seen_through_the_box() {
+        // A car at 12 m, a bigger one behind it at 20 m (its points seen through the box), road points.
+        let near = block(3.0, 12.0, 1.7, 4.0, 60, 1);
+        let far = block(3.2, 20.0, 1.7, 4.0, 120, 2);
+        let road: Vec<Point3<f64>> = (0..40)
+            .map(|k| Point3::new(2.0 + 0.05 * k as f64, 1.7, 10.0 + 0.3 * k as f64))
+            .collect();
+        let all: Vec<Point3<f64>> = near.iter().chain(&far).chain(&road).copied().collect();
+        let reconstruction = one_frame(&all);
+        let camera = &reconstruction.camera;
+        let bbox = Box2d::enclosing(
+            near.iter()
+                .filter_map(|p| camera.project(p))
+                .collect::<Vec<_>>()
+                .iter(),
+        )
+        .unwrap();
+        let index = BoxPointIndex::new(&reconstruction);
+        let local = cluster_box(
+            &reconstruction,
+            &index,
+            BoxRef {
+                frame: 0,
+                box_index: 0,
+            },
+            &bbox,
+            0.9,
+            &LocalClusterConfig::default(),
+        );
+        assert!(
+            local.candidates.len() <= near.len() + far.len(),
+            "road points removed: {}",
+            local.candidates.len()
+        );
+        let from_near = local.points.iter().filter(|&&i| i < near.len()).count();
+        assert_eq!(
+            from_near,
+            local.points.len(),
+            "{} of {} chosen points are on the near car",
+            from_near,
+            local.points.len()
+        );
+        assert!(
+            from_near as f64 >= 0.9 * near.len() as f64,
+            "kept {from_near} of {} near points",
+            near.len()
+        );
+        assert!(
+            (local.median_depth - 12.0).abs() < 2.5,
+            "median depth {}",
+            local.median_depth
+        );
+    }
+}

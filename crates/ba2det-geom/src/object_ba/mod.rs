@@ -12,13 +12,18 @@
 //!   ½ Σ_obs ρ_reproj(|π(camera_from_object_k · X_j) − u|² / σ_px²)             keypoints (robust, Cauchy)
 //! + ½ Σ_k  ρ_box(|p_k − p_k^det|² / σ_p²) + ρ_box(wrap_π(θ_k − θ_k^det)² / σ_θ²)  detector+tracker boxes (Huber)
 //! + ½ Σ_k  |Δv_k / (σ_a Δt_k)|² + |Δω_k / (σ_α Δt_k)|²                        constant velocity in the world
+//! + ½ Σ_k  (n(θ_k) · v_k / σ_lat)²                                  no sideslip: cars move along their heading
 //! ```
 //!
-//! by Levenberg–Marquardt with analytic Jacobians ([`residual`]), the points eliminated by a Schur complement.
+//! by Levenberg–Marquardt with analytic Jacobians ([`residual`]), the points eliminated by a Schur complement,
+//! the reprojection loss's scale widened 16× and 4× in two first stages (graduated non-convexity: the initial
+//! points, at the depth of the box centre, are rough).
 //! The box priors fix what keypoints cannot (the scale and the absolute placement, averaged over the track);
 //! the motion prior keeps the trajectory smooth where keypoints are few. The size is shared across the track
 //! (the median of the boxes' sizes). Afterwards the heading is taken from the direction of motion when the object
-//! moved far and fast enough, which resolves the detector's π ambiguity for moving objects.
+//! moved far and fast enough: the object frame is turned so that its heading follows the velocity on average,
+//! which resolves the detector's π ambiguity for moving objects and fixes the common yaw offset the box priors
+//! leave (the keypoints fix only the yaws relative to each other).
 //!
 //! Split: [`config`] (settings, robust losses), [`problem`] (input and output types), [`residual`] (residuals and
 //! Jacobians), [`solver`] (initialisation, LM, heading).

@@ -47,6 +47,8 @@ pub struct SfmConfig {
     pub outlier_px: f64,
     /// Points whose reprojection RMSE stays above this after adjustment are flagged dynamic, pixels.
     pub dynamic_rmse_px: f64,
+    /// Points seen in boxes that lie more than this below the road plane are flagged dynamic, metres.
+    pub below_ground_m: f64,
     /// Camera height above the road for the metric scale, metres (KITTI: 1.65).
     pub camera_height_m: f64,
     /// Ground plane RANSAC (its `inlier_distance` is metric, applied after scaling).
@@ -76,6 +78,7 @@ impl Default for SfmConfig {
             window_size: 10,
             outlier_px: 2.5,
             dynamic_rmse_px: 1.5,
+            below_ground_m: 0.3,
             camera_height_m: 1.65,
             ground: PlaneRansacConfig {
                 inlier_distance: 0.08,

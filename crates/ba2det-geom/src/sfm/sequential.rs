@@ -308,7 +308,10 @@ impl SequentialSfm {
                         continue;
                     }
                     if config.window_ba_every > 0
-                        && solver.registered_order.len() % config.window_ba_every == 0
+                        && solver
+                            .registered_order
+                            .len()
+                            .is_multiple_of(config.window_ba_every)
                     {
                         solver.window_ba();
                     }
@@ -331,6 +334,7 @@ impl SequentialSfm {
 
         let start = Instant::now();
         let (plane, scale_source) = solver.ground(&camera, &mut stats);
+        solver.flag_dynamic_objects(plane.as_ref());
         times.ground_s = start.elapsed().as_secs_f64();
 
         stats.times = times;
@@ -545,12 +549,13 @@ impl Solver<'_> {
             return Err(lost(0));
         };
         let mut refined = refine_pose(&self.k, prediction, &corr, 1.0, cfg.registration_inlier_px, 20);
-        if refined.inlier_count < cfg.min_registration_inliers.max(corr.len() / 3) {
-            if let Some(pnp) = pnp_ransac(&self.k, &corr, cfg.registration_inlier_px) {
-                let second = refine_pose(&self.k, pnp, &corr, 1.0, cfg.registration_inlier_px, 20);
-                if second.inlier_count > refined.inlier_count {
-                    refined = second;
-                }
+        // The prediction failed (a jerk, a turn): fall back to PnP RANSAC from scratch.
+        if refined.inlier_count < cfg.min_registration_inliers.max(corr.len() / 3)
+            && let Some(pnp) = pnp_ransac(&self.k, &corr, cfg.registration_inlier_px)
+        {
+            let second = refine_pose(&self.k, pnp, &corr, 1.0, cfg.registration_inlier_px, 20);
+            if second.inlier_count > refined.inlier_count {
+                refined = second;
             }
         }
         if refined.inlier_count < cfg.min_registration_inliers {
@@ -738,6 +743,18 @@ impl Solver<'_> {
         }
     }
 
+    /// A point seen inside boxes that lies under the road is impossible for a static point (a moving car
+    /// triangulated with the wrong depth): flagged dynamic.
+    fn flag_dynamic_objects(&mut self, plane: Option<&Plane>) {
+        if let Some(plane) = plane {
+            for p in &mut self.points {
+                if self.in_box[p.track] && plane.signed_distance(&p.position) < -self.config.below_ground_m {
+                    p.status = PointStatus::Dynamic;
+                }
+            }
+        }
+    }
+
     fn ground(&mut self, camera: &PinholeCamera, stats: &mut SfmStats) -> (Option<Plane>, ScaleSource) {
         let k = &self.k;
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
@@ -819,15 +836,14 @@ impl Solver<'_> {
         };
         if self.config.pose_mode == PoseMode::Estimate
             && let Some(median) = height
+            && median > 1e-9
         {
-            if median > 1e-9 {
-                let s = self.config.camera_height_m / median;
-                self.apply_scale(s);
-                stats.scale_factor = Some(s);
-                scale_source = ScaleSource::CameraHeight {
-                    height: self.config.camera_height_m,
-                };
-            }
+            let s = self.config.camera_height_m / median;
+            self.apply_scale(s);
+            stats.scale_factor = Some(s);
+            scale_source = ScaleSource::CameraHeight {
+                height: self.config.camera_height_m,
+            };
         }
         if scale_source == ScaleSource::Unknown {
             return (None, scale_source);
@@ -1105,7 +1121,7 @@ mod tests {
 
     #[test]
     fn missing_poses_in_the_given_mode_are_reported() {
-        let frames = vec![texture(0.0), texture(2.0), texture(4.0)];
+        let frames = [texture(0.0), texture(2.0), texture(4.0)];
         let mut sfm = SequentialSfm::new(
             camera(),
             SfmConfig {

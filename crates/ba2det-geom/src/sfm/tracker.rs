@@ -133,6 +133,9 @@ pub struct KltTracker {
     frames: usize,
 }
 
+/// Lucas–Kanade output: new positions, success flags, patch errors.
+type LkOutput = (Vec<[f32; 2]>, Vec<bool>, Vec<f32>);
+
 /// The image as `f32` with `pad` pixels of edge replication on every side.
 fn padded(image: &GrayImage<'_>, pad: usize) -> Result<Image<f32, 1>, GeometryError> {
     let (w, h) = (image.width as usize, image.height as usize);
@@ -231,7 +234,7 @@ impl KltTracker {
         pre: &PyrLKPrecomputed,
         points: &[[f32; 2]],
         initial: &[[f32; 2]],
-    ) -> Result<(Vec<[f32; 2]>, Vec<bool>, Vec<f32>), GeometryError> {
+    ) -> Result<LkOutput, GeometryError> {
         let params = |border_mode| PyrLKParams {
             max_level: self.config.pyramid_levels,
             max_iter: self.config.lk_iterations,

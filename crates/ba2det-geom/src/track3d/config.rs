@@ -112,8 +112,11 @@ impl TrackerConfig {
 
 /// A second, looser association stage for what the 3D-IoU stage left unmatched.
 ///
-/// Small or distant objects with noisy depth often have no 3D overlap with their prediction at all; a looser cost
-/// re-links them instead of starting a new track.
+/// Small or distant objects with noisy depth, and young tracks whose velocity is still unknown, often have no 3D
+/// overlap with their prediction at all; a looser cost re-links them instead of starting a new track. Measured on
+/// the noisy KITTI tracking Car labels in the camera frame (`tests/tests/tracker_kitti.rs`): ID switches
+/// 3365 → 263 with `BevGiou { max_cost: 1.5 }` (→ 1003 with `CenterDistance { max_distance_m: 3.0 }`), MOTA
+/// 0.719 → 0.833.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum FallbackAssociation {

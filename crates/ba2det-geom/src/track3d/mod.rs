@@ -22,6 +22,21 @@
 //! (a parked car approaches the camera at the ego speed), which the constant-velocity model absorbs as long as
 //! the ego motion is smooth.
 //!
+//! ```
+//! use ba2det_geom::{Box3d, CameraFromWorld, Dimensions, Detection3d, Tracker3d, TrackerConfig};
+//! use nalgebra::Point3;
+//!
+//! let mut tracker = Tracker3d::new(TrackerConfig::default())?;
+//! let pose = CameraFromWorld::identity(); // no ego poses: track in the camera frame
+//! for frame in 0..5u32 {
+//!     let z = 20.0 + 0.8 * f64::from(frame);
+//!     let car = Box3d::new(Point3::new(2.0, 1.6, z), Dimensions::new(1.5, 1.6, 3.9), 1.57);
+//!     let out = tracker.update(frame, &pose, &[Detection3d { box_in_camera: car, score: 0.9 }])?;
+//!     assert_eq!(out[0].track_id, 0);
+//! }
+//! # Ok::<(), ba2det_geom::GeometryError>(())
+//! ```
+//!
 //! Split: [`config`] (serde settings), [`kalman`] (one track's filter), [`association`] (NMS, Hungarian
 //! assignment, BEV GIoU), [`tracker`] (the per-frame loop).
 

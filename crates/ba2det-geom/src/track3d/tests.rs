@@ -261,7 +261,11 @@ fn config_round_trips_through_json_and_rejects_bad_values() {
 fn fallback_relinks_a_far_noisy_object_that_iou_misses() {
     // A small box whose detections jump by 1.2 m: 3D IoU with the prediction is often 0.
     let make = |fallback| {
-        let mut tracker = Tracker3d::new(TrackerConfig { fallback, ..TrackerConfig::default() }).unwrap();
+        let mut tracker = Tracker3d::new(TrackerConfig {
+            fallback,
+            ..TrackerConfig::default()
+        })
+        .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut ids = HashSet::new();
         for frame in 0..20u32 {

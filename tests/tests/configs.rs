@@ -1,0 +1,46 @@
+//! Every file in `configs/` parses into the typed config it is for (STYLE rule 4: one test for all of them).
+
+use std::path::{Path, PathBuf};
+
+fn configs_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+#[test]
+fn every_config_file_parses_into_its_typed_config() {
+    let mut checked = Vec::new();
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(configs_dir())
+        .expect("configs/ exists")
+        .map(|e| e.expect("readable entry").path())
+        .collect();
+    entries.sort();
+    for path in entries {
+        let name = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .unwrap_or_default()
+            .to_string();
+        assert!(
+            name.ends_with(".toml"),
+            "configs/ holds TOML only (no YAML): found {name}"
+        );
+        let text = std::fs::read_to_string(&path).expect("readable config");
+        if name.starts_with("detector_") {
+            ba2det_train::config::TrainingConfig::from_toml_file(&path)
+                .unwrap_or_else(|e| panic!("{name} does not parse as TrainingConfig: {e}"));
+        } else if name.starts_with("pseudo_") {
+            toml::from_str::<ba2det_pipeline::pseudo::PseudoConfig>(&text)
+                .unwrap_or_else(|e| panic!("{name} does not parse as PseudoConfig: {e}"));
+        } else if name.starts_with("eval") {
+            toml::from_str::<ba2det_eval::EvalConfig>(&text)
+                .unwrap_or_else(|e| panic!("{name} does not parse as EvalConfig: {e}"));
+        } else {
+            panic!("configs/{name}: no typed config is known for this file; add it to this test");
+        }
+        checked.push(name);
+    }
+    assert!(
+        checked.len() >= 3,
+        "expected the detector and pseudo-label configs, checked {checked:?}"
+    );
+}
