@@ -60,6 +60,22 @@ pub struct Box3d {
 }
 
 impl Box3d {
+    /// The 12 edges as pairs of indices into [`Box3d::corners`]: bottom face, top face, then the verticals.
+    pub const EDGES: [(usize, usize); 12] = [
+        (0, 1),
+        (1, 2),
+        (2, 3),
+        (3, 0),
+        (4, 5),
+        (5, 6),
+        (6, 7),
+        (7, 4),
+        (0, 4),
+        (1, 5),
+        (2, 6),
+        (3, 7),
+    ];
+
     /// A box from its bottom centre, size and yaw.
     pub fn new(bottom_center: Point3<f64>, dimensions: Dimensions, yaw: f64) -> Self {
         Self {
@@ -149,27 +165,13 @@ impl Box3d {
 
     /// Pixels of the corners in front of the near plane plus the points where the box's 12 edges cross it.
     pub fn projected_outline(&self, camera: &PinholeCamera) -> Vec<Point2<f64>> {
-        const EDGES: [(usize, usize); 12] = [
-            (0, 1),
-            (1, 2),
-            (2, 3),
-            (3, 0),
-            (4, 5),
-            (5, 6),
-            (6, 7),
-            (7, 4),
-            (0, 4),
-            (1, 5),
-            (2, 6),
-            (3, 7),
-        ];
         let near = crate::camera::MIN_PROJECTION_DEPTH * 10.0 - camera.offset.z;
         let corners = self.corners();
         let mut pixels: Vec<Point2<f64>> = corners
             .iter()
             .filter_map(|c| (c.z >= near).then(|| camera.project(c)).flatten())
             .collect();
-        for (a, b) in EDGES {
+        for (a, b) in Self::EDGES {
             let (pa, pb) = (corners[a], corners[b]);
             if (pa.z - near) * (pb.z - near) < 0.0 {
                 let t = (near - pa.z) / (pb.z - pa.z);

@@ -111,25 +111,11 @@ pub fn draw_box2d(image: &mut RgbImage, b: &Box2d, color: Rgb<u8>) {
 /// Draws the wireframe of a 3D box (in `camera`'s reference frame) projected into the image, with a cross on
 /// its front face. Edges are clipped at the near plane, so boxes beside or behind the camera draw correctly.
 pub fn draw_box3d(image: &mut RgbImage, b: &Box3d, camera: &PinholeCamera, color: Rgb<u8>) {
-    const EDGES: [(usize, usize); 12] = [
-        (0, 1),
-        (1, 2),
-        (2, 3),
-        (3, 0),
-        (4, 5),
-        (5, 6),
-        (6, 7),
-        (7, 4),
-        (0, 4),
-        (1, 5),
-        (2, 6),
-        (3, 7),
-    ];
     // Corners 0, 1, 4, 5 are the front (+x, heading) face in the KITTI devkit order.
     const FRONT: [(usize, usize); 2] = [(0, 5), (1, 4)];
     let near = 0.05 - camera.offset.z;
     let corners = b.corners();
-    for &(i, j) in EDGES.iter().chain(FRONT.iter()) {
+    for &(i, j) in Box3d::EDGES.iter().chain(FRONT.iter()) {
         let (mut p, mut q) = (corners[i], corners[j]);
         if p.z < near && q.z < near {
             continue;

@@ -325,11 +325,7 @@ mod tests {
     fn two_touching_cars_in_one_box_are_rejected_as_implausible() {
         // Two cars parked side by side along x, 0.3 m apart: one component, 3.7 m wide.
         let mut points = block(3.0, 14.0, 1.7, 4.2, 150, 3);
-        points.extend(
-            block(5.0, 14.0, 1.7, 4.2, 150, 4)
-                .into_iter()
-                .map(|p| p + nalgebra::Vector3::new(0.0, 0.0, 0.0)),
-        );
+        points.extend(block(5.0, 14.0, 1.7, 4.2, 150, 4));
         // The second car's side faces the camera too: fill it so the gap is bridged.
         points.extend((0..30).map(|k| nalgebra::Point3::new(4.0, 1.0, 12.0 + 0.14 * k as f64)));
         let reconstruction = one_frame(&points);
