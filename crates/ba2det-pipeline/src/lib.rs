@@ -7,10 +7,13 @@
 //!   model, a PLY cloud, the [`ba2det_geom::Reconstruction`] as JSON, a report and a bird's-eye picture.
 //! - [`pseudo`]: DoubleClustering and 3D pseudo boxes from a reconstruction and 2D labels; writes KITTI
 //!   tracking-format pseudo labels, a provenance file and a bird's-eye picture.
+//! - [`labels`]: label sets (per-sequence label files plus which headings are known only modulo π), the
+//!   format every stage writes and the detector trains on.
 
 #![deny(missing_docs)]
 
 mod error;
+pub mod labels;
 pub mod pseudo;
 pub mod reconstruct;
 

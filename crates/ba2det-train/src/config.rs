@@ -8,13 +8,22 @@ use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
 
-/// Which training stage to run. Only `Supervised` exists so far; the BA²-Det stages (GBA-Learner, LBA-Learner,
-/// self-retraining) slot in as further variants.
+/// Which training stage to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Stage {
-    /// Train the detector on 3D ground truth (the fully supervised baseline).
+    /// Train the detector on 3D ground truth (the fully supervised baseline); `--config` is a
+    /// [`TrainingConfig`].
     Supervised,
+    /// Reconstruction, DoubleClustering, box fitting and the GBA-Learner → `RUN/pseudo`; `--config` is a
+    /// [`crate::Ba2detConfig`] (as for every stage below).
+    Gba,
+    /// The detector trained on `RUN/pseudo`, 3D tracking and local BA → `RUN/pseudo-lba`.
+    Lba,
+    /// Self-retraining rounds → `RUN/round-N`.
+    Retrain,
+    /// `gba`, then `lba`, then `retrain`.
+    All,
 }
 
 /// AdamW with linear warm-up and cosine decay.

@@ -13,6 +13,7 @@ pub mod curves;
 pub mod dataset;
 mod error;
 pub mod inference;
+pub mod stages;
 pub mod training;
 pub mod validation;
 
@@ -27,6 +28,7 @@ pub use config::{AugmentConfig, DataConfig, OptimizerConfig, Stage, TrainingConf
 pub use dataset::{DetectionDataset, DetectionItem};
 pub use error::TrainError;
 pub use inference::Predictor;
+pub use stages::{Ba2detConfig, RunLayout, StageOptions};
 pub use training::{TrainOptions, TrainSummary, train_supervised};
 pub use validation::ValidationMetrics;
 

@@ -3,13 +3,16 @@
 //! ```text
 //! cargo run --release -p ba2det-train -- --stage supervised --config configs/detector_cpu_synth.toml \
 //!     --data DIR --run RUN [--resume] [--skip-bad]
+//! cargo run --release -p ba2det-train -- --stage gba|lba|retrain|all --config configs/ba2det_cpu_synth.toml \
+//!     --data DIR --run RUN [--gt-fraction F] [--rounds R] [--fresh]
 //! ```
 //! The backend is a cargo feature: `flex` (CPU, default), `ndarray`, `wgpu`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use ba2det_train::{Stage, TrainOptions, TrainingConfig, train_supervised};
+use ba2det_train::stages::{run_gba, run_lba, run_retrain};
+use ba2det_train::{Ba2detConfig, Stage, StageOptions, TrainOptions, TrainingConfig, train_supervised};
 use clap::Parser;
 
 /// Train a ba2det model.
@@ -19,7 +22,8 @@ struct Cli {
     /// Training stage.
     #[arg(long, value_enum, default_value_t = Stage::Supervised)]
     stage: Stage,
-    /// Training config (TOML); missing fields take their defaults.
+    /// Config (TOML; missing fields take their defaults): a detector training config for `supervised`, a
+    /// whole-run config (`configs/ba2det_*.toml`) for the other stages.
     #[arg(long)]
     config: PathBuf,
     /// Dataset root in the KITTI tracking layout.
@@ -37,6 +41,16 @@ struct Cli {
     /// Override the config's number of optimiser steps (smoke tests).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Semi-supervised mode: use the 3D ground truth of this fraction of the training videos (overrides the
+    /// config's `gt_fraction`).
+    #[arg(long)]
+    gt_fraction: Option<f64>,
+    /// Self-retraining rounds (overrides the config's `retrain.rounds`).
+    #[arg(long)]
+    rounds: Option<usize>,
+    /// Recompute artefacts already in the run folder instead of reusing them.
+    #[arg(long, default_value_t = false)]
+    fresh: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -48,6 +62,48 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    if cli.stage == Stage::Supervised {
+        return supervised(&cli);
+    }
+    let mut config = Ba2detConfig::from_toml_file(&cli.config)?;
+    if let Some(f) = cli.gt_fraction {
+        config.gt_fraction = f;
+    }
+    if let Some(r) = cli.rounds {
+        config.retrain.rounds = r;
+    }
+    if cli.max_steps.is_some() {
+        config.detector.max_steps = cli.max_steps;
+    }
+    config
+        .validate()
+        .map_err(|reason| anyhow::anyhow!("config {}: {reason}", cli.config.display()))?;
+    let options = StageOptions {
+        fresh: cli.fresh,
+        skip_bad: cli.skip_bad,
+        progress: true,
+    };
+    let device = ba2det_train::default_device();
+    let (run, data) = (&cli.run, &cli.data);
+    if matches!(cli.stage, Stage::Gba | Stage::All) {
+        let summary = run_gba(run, data, &config, &device, &options)
+            .with_context(|| format!("stage gba into {}", run.display()))?;
+        println!("{summary}");
+    }
+    if matches!(cli.stage, Stage::Lba | Stage::All) {
+        let summary = run_lba(run, data, &config, &device, &options)
+            .with_context(|| format!("stage lba into {}", run.display()))?;
+        println!("{summary}");
+    }
+    if matches!(cli.stage, Stage::Retrain | Stage::All) {
+        let summary = run_retrain(run, data, &config, &device, &options)
+            .with_context(|| format!("stage retrain into {}", run.display()))?;
+        println!("{summary}");
+    }
+    Ok(())
+}
+
+fn supervised(cli: &Cli) -> anyhow::Result<()> {
     let mut config = TrainingConfig::from_toml_file(&cli.config)?;
     if cli.max_steps.is_some() {
         config.max_steps = cli.max_steps;
@@ -58,25 +114,21 @@ fn main() -> anyhow::Result<()> {
         progress: true,
     };
     let device = ba2det_train::default_device();
-    match cli.stage {
-        Stage::Supervised => {
-            let summary = train_supervised(&cli.run, &cli.data, &config, &device, &options)
-                .with_context(|| format!("supervised training into {}", cli.run.display()))?;
-            println!(
-                "trained {} epochs / {} steps ({:.2} steps/s, {:.0} s); final checkpoint {}",
-                summary.epochs,
-                summary.steps,
-                summary.steps_per_second,
-                summary.seconds,
-                summary.checkpoint.display()
-            );
-            for (epoch, m) in &summary.validation {
-                println!(
-                    "epoch {epoch}: LET-AP@0.5 {:.4}  3D AP@0.5 {:.4}  ({} frames, {} GT cars, {} predictions)",
-                    m.let_ap, m.ap3d_05, m.frames, m.gt_objects, m.predictions
-                );
-            }
-        }
+    let summary = train_supervised(&cli.run, &cli.data, &config, &device, &options)
+        .with_context(|| format!("supervised training into {}", cli.run.display()))?;
+    println!(
+        "trained {} epochs / {} steps ({:.2} steps/s, {:.0} s); final checkpoint {}",
+        summary.epochs,
+        summary.steps,
+        summary.steps_per_second,
+        summary.seconds,
+        summary.checkpoint.display()
+    );
+    for (epoch, m) in &summary.validation {
+        println!(
+            "epoch {epoch}: LET-AP@0.5 {:.4}  3D AP@0.5 {:.4}  ({} frames, {} GT cars, {} predictions)",
+            m.let_ap, m.ap3d_05, m.frames, m.gt_objects, m.predictions
+        );
     }
     Ok(())
 }

@@ -1,0 +1,229 @@
+//! The BA²-Det stages over one run folder: [`gba`] (reconstruction, DoubleClustering, box fitting and the
+//! GBA-Learner → 3D pseudo labels), [`lba`] (the detector trained on the pseudo labels, 3D tracking and
+//! object-centric local BA → labels for moving objects) and [`retrain`] (self-retraining rounds).
+//!
+//! Every stage reads the one [`Ba2detConfig`] and writes under the run folder laid out by [`RunLayout`], so a
+//! killed run resumes from the artefacts already there.
+
+pub mod gba;
+pub mod lba;
+pub mod retrain;
+
+use std::path::{Path, PathBuf};
+
+use ba2det_geom::sfm::SfmConfig;
+use ba2det_pipeline::pseudo::PseudoConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::{TrainError, TrainingConfig};
+
+pub use gba::{GbaConfig, GbaSummary, run_gba};
+pub use lba::{LbaStageConfig, LbaSummary, run_lba};
+pub use retrain::{RetrainConfig, RetrainSummary, run_retrain};
+
+/// The configuration of a whole BA²-Det run (`configs/ba2det_*.toml`): one section per stage.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Ba2detConfig {
+    /// Fraction of the training videos whose 3D ground truth is used instead of pseudo labels (semi-supervised
+    /// mode): 0 is pure 2D supervision, 1 the fully supervised baseline. The first `ceil(F · N)` training
+    /// sequences in name order get their ground truth.
+    pub gt_fraction: f64,
+    /// Structure-from-motion and global BA of each training video.
+    pub sfm: SfmConfig,
+    /// DoubleClustering and box fitting.
+    pub pseudo: PseudoConfig,
+    /// The GBA-Learner and its training.
+    pub gba: GbaConfig,
+    /// The detector (LBA-Learner) and its training; its `data` section also picks the training and
+    /// validation sequences of every stage (validation sequences are never pseudo-labelled).
+    pub detector: TrainingConfig,
+    /// Tracking, object-centric local BA and moving-object labels.
+    pub lba: LbaStageConfig,
+    /// Self-retraining rounds.
+    pub retrain: RetrainConfig,
+}
+
+impl Ba2detConfig {
+    /// Reads a TOML config; missing fields take their defaults.
+    ///
+    /// # Errors
+    /// [`TrainError::Config`] naming the file for unreadable or malformed TOML or an invalid value.
+    pub fn from_toml_file(path: &Path) -> Result<Self, TrainError> {
+        let config_error = |reason: String| TrainError::Config {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| config_error(e.to_string()))?;
+        let config: Self = toml::from_str(&text).map_err(|e| config_error(e.to_string()))?;
+        config.validate().map_err(config_error)?;
+        Ok(config)
+    }
+
+    /// Checks the values.
+    ///
+    /// # Errors
+    /// A message naming the bad field and value.
+    pub fn validate(&self) -> Result<(), String> {
+        if !(0.0..=1.0).contains(&self.gt_fraction) {
+            return Err(format!(
+                "gt_fraction must lie in [0, 1], got {}",
+                self.gt_fraction
+            ));
+        }
+        self.detector.validate()
+    }
+
+    /// The config as TOML (what the run folder keeps).
+    ///
+    /// # Errors
+    /// A message when serialisation fails.
+    pub fn to_toml(&self) -> Result<String, String> {
+        toml::to_string_pretty(self).map_err(|e| e.to_string())
+    }
+}
+
+/// Options of a stage invocation that are not part of the config.
+#[derive(Debug, Clone, Default)]
+pub struct StageOptions {
+    /// Recompute nothing that is already in the run folder (the default behaviour of every stage is to reuse
+    /// finished artefacts; `fresh` recomputes them).
+    pub fresh: bool,
+    /// Skip unreadable sequences and images with a warning instead of stopping.
+    pub skip_bad: bool,
+    /// Show progress bars on stderr.
+    pub progress: bool,
+}
+
+/// Where each artefact lives inside a run folder.
+///
+/// ```text
+/// RUN/config.toml                          the resolved Ba2detConfig
+/// RUN/reconstruction/SSSS/                 per-sequence SfM outputs (reconstruction.json is the cache)
+/// RUN/pseudo-boxfit/{label_02,provenance}  box-fit-only pseudo labels (the ablation baseline)
+/// RUN/pseudo/{label_02,provenance,bev}     GBA-stage labels: box fit + GBA-Learner (or 3D GT, semi-supervised)
+/// RUN/gba/                                 the GBA-Learner checkpoint and metrics
+/// RUN/lba/detector/                        the detector trained on RUN/pseudo (a train_supervised run folder)
+/// RUN/pseudo-lba/{label_02,provenance}     RUN/pseudo plus moving-object labels from tracking + local BA
+/// RUN/round-N/{labels,detector}            self-retraining round N (1-based)
+/// RUN/report.md, RUN/metrics.json          the demo's report
+/// ```
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunLayout {
+    root: PathBuf,
+}
+
+impl RunLayout {
+    /// The layout of the run folder `root`.
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The run folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `RUN/config.toml`.
+    pub fn config_file(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+
+    /// `RUN/reconstruction/SSSS`.
+    pub fn reconstruction_dir(&self, sequence: &str) -> PathBuf {
+        self.root.join("reconstruction").join(sequence)
+    }
+
+    /// `RUN/pseudo-boxfit`: box-fit-only labels.
+    pub fn boxfit_labels(&self) -> PathBuf {
+        self.root.join("pseudo-boxfit")
+    }
+
+    /// `RUN/pseudo`: the GBA stage's labels.
+    pub fn gba_labels(&self) -> PathBuf {
+        self.root.join("pseudo")
+    }
+
+    /// `RUN/gba`: the GBA-Learner's checkpoint and metrics.
+    pub fn gba_dir(&self) -> PathBuf {
+        self.root.join("gba")
+    }
+
+    /// `RUN/lba/detector`: the detector trained on the GBA labels.
+    pub fn lba_detector(&self) -> PathBuf {
+        self.root.join("lba").join("detector")
+    }
+
+    /// `RUN/pseudo-lba`: the GBA labels plus moving-object labels.
+    pub fn lba_labels(&self) -> PathBuf {
+        self.root.join("pseudo-lba")
+    }
+
+    /// `RUN/round-N` (1-based).
+    pub fn round_dir(&self, round: usize) -> PathBuf {
+        self.root.join(format!("round-{round}"))
+    }
+
+    /// `RUN/round-N/labels`.
+    pub fn round_labels(&self, round: usize) -> PathBuf {
+        self.round_dir(round).join("labels")
+    }
+
+    /// `RUN/round-N/detector`.
+    pub fn round_detector(&self, round: usize) -> PathBuf {
+        self.round_dir(round).join("detector")
+    }
+
+    /// A label set's per-sequence label file: `DIR/label_02/SSSS.txt`.
+    pub fn label_file(labels: &Path, sequence: &str) -> PathBuf {
+        labels.join("label_02").join(format!("{sequence}.txt"))
+    }
+
+    /// A label set's per-sequence provenance file: `DIR/provenance/SSSS.json`.
+    pub fn provenance_file(labels: &Path, sequence: &str) -> PathBuf {
+        labels.join("provenance").join(format!("{sequence}.json"))
+    }
+}
+
+/// The sequences whose 3D ground truth is used at `gt_fraction`: the first `ceil(F · N)` of `train` in name
+/// order.
+pub fn gt_sequences(train: &[String], gt_fraction: f64) -> Vec<String> {
+    let mut names = train.to_vec();
+    names.sort();
+    let count = ((gt_fraction.clamp(0.0, 1.0) * names.len() as f64) - 1e-9)
+        .ceil()
+        .max(0.0) as usize;
+    names.truncate(count);
+    names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(v: &[&str]) -> Vec<String> {
+        v.iter().map(|s| s.to_string()).collect()
+    }
+
+    #[test]
+    fn the_gt_fraction_picks_the_first_sequences_rounding_up() {
+        let train = names(&["0003", "0001", "0002", "0000"]);
+        assert!(gt_sequences(&train, 0.0).is_empty());
+        assert_eq!(gt_sequences(&train, 0.1), names(&["0000"]));
+        assert_eq!(gt_sequences(&train, 0.5), names(&["0000", "0001"]));
+        assert_eq!(
+            gt_sequences(&train, 1.0),
+            names(&["0000", "0001", "0002", "0003"])
+        );
+    }
+
+    #[test]
+    fn a_gt_fraction_outside_the_unit_interval_is_refused() {
+        let config = Ba2detConfig {
+            gt_fraction: 1.5,
+            ..Ba2detConfig::default()
+        };
+        let err = config.validate().unwrap_err();
+        assert!(err.contains("1.5"), "{err}");
+    }
+}
