@@ -28,6 +28,13 @@ fn every_config_file_parses_into_its_typed_config() {
         if name.starts_with("detector_") {
             ba2det_train::config::TrainingConfig::from_toml_file(&path)
                 .unwrap_or_else(|e| panic!("{name} does not parse as TrainingConfig: {e}"));
+        } else if name.starts_with("ba2det_") {
+            let config = ba2det_train::Ba2detConfig::from_toml_file(&path)
+                .unwrap_or_else(|e| panic!("{name} does not parse as Ba2detConfig: {e}"));
+            config
+                .demo
+                .validate()
+                .unwrap_or_else(|e| panic!("{name}: invalid [demo] section: {e}"));
         } else if name.starts_with("pseudo_") {
             toml::from_str::<ba2det_pipeline::pseudo::PseudoConfig>(&text)
                 .unwrap_or_else(|e| panic!("{name} does not parse as PseudoConfig: {e}"));

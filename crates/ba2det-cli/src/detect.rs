@@ -9,6 +9,13 @@
 //!
 //! Plain images carry no calibration: give `--calib` (a KITTI calib file; P2 is used), otherwise a KITTI-like
 //! camera is assumed (f = 721.5 px scaled to the image width, principal point at the centre) with a warning.
+//!
+//! `--video` (KITTI tracking folder input) treats each sequence as a video: the detections of every frame go
+//! through the 3D tracker (one ImmortalTracker-style tracker per class, in the world frame of the dataset's ego
+//! poses, or of the camera with a warning when the dataset has none) and, with `--local-ba`, through
+//! object-centric local BA per track. `label_02/SSSS.txt` then holds the tracked boxes with their track ids
+//! (the tracker's score filter `min_score` of `--lba-config` applies), the pictures show the track ids, and
+//! `json/` keeps the raw per-frame detections.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,10 +25,12 @@ use ba2det_data::kitti::{
     KittiObject, TrackedObject, TrackingDataset, read_calib, write_object_labels, write_tracking_labels,
 };
 use ba2det_data::viz::{self, BevCanvas};
-use ba2det_geom::{Intrinsics, PinholeCamera};
+use ba2det_geom::{Intrinsics, PinholeCamera, WorldFromCamera};
 use ba2det_model::DecodeConfig;
+use ba2det_pipeline::lba::LbaConfig;
 use ba2det_train::Predictor;
 use ba2det_train::batcher::load_rgb;
+use ba2det_train::relabel::{detect_sequence, track_sequence};
 use image::RgbImage;
 
 /// Arguments of `ba2det-cli detect`.
@@ -54,6 +63,19 @@ pub struct Args {
     /// Write no overlay or BEV pictures (labels and JSON only).
     #[arg(long, default_value_t = false)]
     pub no_pictures: bool,
+    /// Track the detections over each sequence of a KITTI tracking folder in 3D and write track ids.
+    #[arg(long, default_value_t = false)]
+    pub video: bool,
+    /// With `--video`: refine every long-enough track by object-centric local BA (KLT keypoints in its boxes).
+    #[arg(long, default_value_t = false, requires = "video")]
+    pub local_ba: bool,
+    /// With `--video`: tracker, local BA and score-filter settings, a TOML file of `LbaConfig` fields
+    /// (`[tracker]`, `[object_ba]`, `[keypoints]`, `min_score`, ...); missing fields take their defaults.
+    #[arg(long, requires = "video")]
+    pub lba_config: Option<PathBuf>,
+    /// Only this sequence of a KITTI tracking folder.
+    #[arg(long)]
+    pub sequence: Option<String>,
 }
 
 /// One frame to run on.
@@ -91,6 +113,19 @@ fn stem(path: &Path) -> String {
         .unwrap_or_default()
 }
 
+/// The sequences of a KITTI tracking folder, or only `only`.
+fn sequence_names(dataset: &TrackingDataset, only: Option<&str>) -> anyhow::Result<Vec<String>> {
+    let names = dataset.sequence_names();
+    match only {
+        None => Ok(names),
+        Some(s) if names.iter().any(|n| n == s) => Ok(vec![s.to_string()]),
+        Some(s) => bail!(
+            "no sequence {s:?} in {}; it has {names:?}",
+            dataset.root().display()
+        ),
+    }
+}
+
 /// The frames of the input and whether it is a KITTI tracking folder.
 fn jobs(args: &Args) -> anyhow::Result<(Vec<Job>, bool)> {
     let calib_camera = |w: u32, h: u32| -> anyhow::Result<Option<PinholeCamera>> {
@@ -118,7 +153,7 @@ fn jobs(args: &Args) -> anyhow::Result<(Vec<Job>, bool)> {
         let dataset =
             TrackingDataset::open(&args.data).with_context(|| format!("opening {}", args.data.display()))?;
         let mut out = Vec::new();
-        for name in dataset.sequence_names() {
+        for name in sequence_names(&dataset, args.sequence.as_deref())? {
             let seq = dataset
                 .load_sequence(&name)
                 .with_context(|| format!("loading sequence {name}"))?;
@@ -195,11 +230,159 @@ fn bev(objects: &[KittiObject], threshold: f64) -> anyhow::Result<RgbImage> {
     Ok(canvas.into_image())
 }
 
+/// Overlay of tracked boxes: 3D boxes coloured by track, tagged with the track id and score.
+fn overlay_tracked(image: &RgbImage, camera: &PinholeCamera, lines: &[&TrackedObject]) -> RgbImage {
+    let mut out = image.clone();
+    for l in lines {
+        let color = track_color(l.track_id);
+        viz::draw_box2d(&mut out, &l.object.bbox, viz::GREEN);
+        if let Some(b) = l.object.box3d() {
+            viz::draw_box3d(&mut out, &b, camera, color);
+        }
+        let text = format!(
+            "#{} {:.2} {:.0}m",
+            l.track_id,
+            l.object.score.unwrap_or(0.0),
+            l.object.location.z
+        );
+        let _ = viz::draw_label(
+            &mut out,
+            &text,
+            l.object.bbox.x1 as i32,
+            (l.object.bbox.y1 as i32 - 14).max(0),
+            11,
+            viz::WHITE,
+            viz::DARK,
+        );
+    }
+    out
+}
+
+/// A stable colour per track id.
+fn track_color(track_id: i64) -> image::Rgb<u8> {
+    const PALETTE: [image::Rgb<u8>; 4] = [viz::MAGENTA, viz::CYAN, viz::ORANGE, viz::WHITE];
+    PALETTE[track_id.rem_euclid(PALETTE.len() as i64) as usize]
+}
+
+/// Bird's-eye view of tracked boxes, coloured by track.
+fn bev_tracked(lines: &[&TrackedObject]) -> anyhow::Result<RgbImage> {
+    let mut canvas = BevCanvas::new((-20.0, 20.0), (0.0, 80.0), 6.0, viz::DARK)?;
+    canvas.draw_grid(10.0, viz::GRID);
+    canvas.draw_point(0.0, 0.0, 4, viz::WHITE);
+    for l in lines {
+        if let Some(b) = l.object.box3d() {
+            canvas.draw_footprint(&b, track_color(l.track_id));
+        }
+    }
+    Ok(canvas.into_image())
+}
+
+/// `--video`: detect, track (and refine) each sequence of a KITTI tracking folder.
+fn run_video(args: &Args, predictor: &Predictor, decode: &DecodeConfig) -> anyhow::Result<()> {
+    if !args.data.join("image_02").is_dir() {
+        bail!(
+            "--video needs a KITTI tracking folder (image_02/, calib/); {} is none",
+            args.data.display()
+        );
+    }
+    let lba: LbaConfig = match &args.lba_config {
+        Some(path) => {
+            let text =
+                std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+        }
+        None => LbaConfig::default(),
+    };
+    let dataset =
+        TrackingDataset::open(&args.data).with_context(|| format!("opening {}", args.data.display()))?;
+    let started = Instant::now();
+    let (mut frames, mut model_seconds, mut track_seconds) = (0usize, 0.0, 0.0);
+    for name in sequence_names(&dataset, args.sequence.as_deref())? {
+        let seq = dataset
+            .load_sequence(&name)
+            .with_context(|| format!("loading sequence {name}"))?;
+        let t0 = Instant::now();
+        let detections = detect_sequence(predictor, &seq, decode, args.batch_size, true)?;
+        model_seconds += t0.elapsed().as_secs_f64();
+        frames += seq.frames.len();
+        let poses: Vec<WorldFromCamera> = match seq
+            .frames
+            .iter()
+            .map(|f| seq.pose(f.index).copied())
+            .collect::<Option<Vec<_>>>()
+        {
+            Some(p) => p,
+            None => {
+                tracing::warn!(
+                    "sequence {name}: the dataset has no ego poses for every frame; tracking in the camera \
+                     frame (ego motion appears as object motion)"
+                );
+                vec![WorldFromCamera::identity(); seq.frames.len()]
+            }
+        };
+        let t1 = Instant::now();
+        let (lines, refined) = track_sequence(&seq, &poses, &detections, &lba, args.local_ba, true)?;
+        track_seconds += t1.elapsed().as_secs_f64();
+        write_tracking_labels(&args.out.join("label_02").join(format!("{name}.txt")), &lines)?;
+        for (frame, objects) in seq.frames.iter().zip(&detections) {
+            let json = args
+                .out
+                .join("json")
+                .join(&name)
+                .join(format!("{:06}.json", frame.index));
+            ba2det_data::io::write_json_atomic(&json, objects)?;
+            if !args.no_pictures {
+                let in_frame: Vec<&TrackedObject> = lines.iter().filter(|l| l.frame == frame.index).collect();
+                let image = load_rgb(&frame.image_path)?;
+                let file = format!("{:06}.png", frame.index);
+                ba2det_data::io::write_png_atomic(
+                    &args.out.join("overlay").join(&name).join(&file),
+                    &overlay_tracked(&image, &seq.camera, &in_frame),
+                )?;
+                ba2det_data::io::write_png_atomic(
+                    &args.out.join("bev").join(&name).join(&file),
+                    &bev_tracked(&in_frame)?,
+                )?;
+            }
+        }
+        let refined_tracks = refined.tracks.iter().filter(|t| t.refined).count();
+        let moving = refined.tracks.iter().filter(|t| t.refined && t.moving).count();
+        println!(
+            "sequence {name}: {} frames, {} kept detections, {} tracks ({refined_tracks} refined by local BA, \
+             {moving} moving), {} tracked boxes",
+            seq.frames.len(),
+            refined.kept_detections,
+            refined.tracks.len(),
+            lines.len()
+        );
+    }
+    let cfg = predictor.config();
+    println!(
+        "{frames} frames: {:.1} images/s model (load + resize + forward + decode at {}x{}), tracking{} {:.1} \
+         frames/s, {:.1} frames/s overall; wrote {}",
+        frames as f64 / model_seconds.max(1e-9),
+        cfg.input_width,
+        cfg.input_height,
+        if args.local_ba { " + local BA" } else { "" },
+        frames as f64 / track_seconds.max(1e-9),
+        frames as f64 / started.elapsed().as_secs_f64().max(1e-9),
+        args.out.display()
+    );
+    Ok(())
+}
+
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let device = ba2det_train::default_device();
     let predictor = Predictor::load(&args.weights, &device)
         .with_context(|| format!("loading {}", args.weights.display()))?;
+    let decode = DecodeConfig {
+        top_k: args.top_k,
+        score_threshold: args.score_threshold,
+    };
+    if args.video {
+        return run_video(&args, &predictor, &decode);
+    }
     let (jobs, tracking) = jobs(&args)?;
     if jobs.is_empty() {
         bail!("no images found in {}", args.data.display());
@@ -209,10 +392,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "no --calib given: assuming a KITTI-like camera (f = 721.5 px at 1242 px width, centred)"
         );
     }
-    let decode = DecodeConfig {
-        top_k: args.top_k,
-        score_threshold: args.score_threshold,
-    };
     let mut tracks: std::collections::BTreeMap<String, Vec<TrackedObject>> = Default::default();
     let started = Instant::now();
     let mut model_seconds = 0.0;

@@ -3,6 +3,7 @@
 //! Each subcommand parses its arguments, loads its config and calls one library function; no pipeline logic
 //! lives here.
 
+mod demo;
 mod detect;
 mod eval;
 mod reconstruct;
@@ -20,6 +21,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The whole method on the embedded synthetic dataset, ending in a report (start here).
+    Demo(demo::Args),
     /// Generate a synthetic driving-video dataset in the KITTI tracking layout.
     Synth(synth::Args),
     /// Score predicted labels against ground truth (KITTI and Waymo-style metrics).
@@ -40,6 +43,7 @@ fn main() -> anyhow::Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.cmd {
+        Command::Demo(args) => demo::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Reconstruct(args) => reconstruct::run(args),

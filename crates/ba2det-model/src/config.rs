@@ -119,6 +119,12 @@ pub struct DetectorConfig {
     pub max_objects: usize,
     /// Momentum of the batch-norm running statistics.
     pub batch_norm_momentum: f64,
+    /// Overlap of the orientation bins, radians. `0`: four disjoint bins (quarters of the circle) with a
+    /// softmax over the bins and the residual trained for the bin containing α only. `> 0` (MonoFlex uses
+    /// π/6): each bin covers its quarter widened by this margin on both sides, is classified on its own
+    /// (sigmoid), and its residual is trained for every α in its range — so an α near a bin boundary decodes
+    /// right from either neighbour. At most π/4.
+    pub orientation_bin_margin: f64,
     /// Loss weights.
     pub loss_weights: LossWeights,
 }
@@ -135,6 +141,7 @@ impl Default for DetectorConfig {
             depth_reference: 20.0,
             max_objects: 64,
             batch_norm_momentum: 0.1,
+            orientation_bin_margin: 0.0,
             loss_weights: LossWeights::default(),
         }
     }
@@ -232,6 +239,12 @@ impl DetectorConfig {
         if !(self.depth_reference.is_finite() && self.depth_reference > 0.0) {
             return bad("depth_reference", format!("{}", self.depth_reference));
         }
+        if !(0.0..=std::f64::consts::FRAC_PI_4).contains(&self.orientation_bin_margin) {
+            return bad(
+                "orientation_bin_margin",
+                format!("{} (must lie in [0, π/4])", self.orientation_bin_margin),
+            );
+        }
         Ok(())
     }
 }
@@ -255,6 +268,28 @@ mod tests {
         .validate()
         .unwrap_err();
         assert!(err.to_string().contains("390x128"), "{err}");
+    }
+
+    #[test]
+    fn an_orientation_bin_margin_outside_zero_to_a_quarter_pi_is_rejected() {
+        for margin in [-0.1, 0.8, f64::NAN] {
+            let err = DetectorConfig {
+                orientation_bin_margin: margin,
+                ..DetectorConfig::default()
+            }
+            .validate()
+            .unwrap_err();
+            assert!(
+                err.to_string().contains("orientation_bin_margin"),
+                "{margin}: {err}"
+            );
+        }
+        DetectorConfig {
+            orientation_bin_margin: std::f64::consts::PI / 6.0,
+            ..DetectorConfig::default()
+        }
+        .validate()
+        .unwrap();
     }
 
     #[test]

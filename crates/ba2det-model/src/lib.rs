@@ -25,6 +25,7 @@ pub mod config;
 pub mod decode;
 pub mod detector;
 mod error;
+pub mod gba_learner;
 pub mod head;
 pub mod input;
 pub mod loss;
@@ -36,6 +37,10 @@ pub use config::{BackboneConfig, ClassSpec, DetectorConfig, LossWeights, OUTPUT_
 pub use decode::{DecodeConfig, Detection, decode};
 pub use detector::Detector;
 pub use error::ModelError;
+pub use gba_learner::{
+    GbaBatch, GbaEvidence, GbaLearner, GbaLearnerConfig, GbaLoss, GbaOutput, GbaPrediction, GbaTarget,
+    GbaTargets, load_gba_checkpoint, save_gba_checkpoint,
+};
 pub use head::DetectorOutput;
 pub use loss::{DetectionLoss, DetectionTargets, LOSS_NAMES};
 pub use targets::{Assignment, Heading, ImageTargets, ObjectLabel, encode_targets};

@@ -3,8 +3,10 @@
 //! - heatmap: CenterNet's penalty-reduced focal loss (α = 2, β = 4), normalised by the number of peaks;
 //! - box2d, offset, dimensions: L1, normalised by the number of supervised objects;
 //! - depth: Laplacian negative log-likelihood `|d − d*| · e^(−s) + s` (MonoFlex's uncertainty loss);
-//! - orientation: multi-bin (cross-entropy on the bin of α + L1 on the (sin, cos) of the in-bin residual),
-//!   with the **orientation-flip loss** for [`Heading::ModuloPi`] labels: the better of α and α + π.
+//! - orientation: multi-bin (cross-entropy on the bin of α + L1 on the (sin, cos) of the in-bin residual; or,
+//!   with [`DetectorConfig::orientation_bin_margin`] > 0, MonoFlex's overlapping bins: a binary "α in range"
+//!   per bin + the residual L1 of every bin whose range holds α), with the **orientation-flip loss** for
+//!   [`Heading::ModuloPi`] labels: the better of α and α + π.
 
 use burn::prelude::*;
 use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
@@ -12,7 +14,8 @@ use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
 use crate::config::DetectorConfig;
 use crate::detector::Detector;
 use crate::head::{DetectorOutput, ORIENTATION_BINS};
-use crate::targets::{Assignment, Heading, ImageTargets, alpha_to_bin};
+use crate::targets::{Assignment, Heading, ImageTargets, alpha_to_bin, bin_center};
+use ba2det_geom::pose::wrap_angle;
 
 /// Focal-loss exponent on the prediction (CenterNet's α).
 pub const FOCAL_ALPHA: i32 = 2;
@@ -30,6 +33,10 @@ pub struct OrientationTargets {
     pub bins: Tensor<3>,
     /// `[batch, objects, 2]` (sin, cos) of the in-bin residual.
     pub residual: Tensor<3>,
+    /// `[batch, objects, 4]` |α − centre of bin k| (wrapped, radians): which overlapping bins contain α.
+    pub bin_distance: Tensor<3>,
+    /// `[batch, objects, 4, 2]` (sin, cos) of α − centre of bin k, for every bin.
+    pub bin_residuals: Tensor<4>,
 }
 
 impl OrientationTargets {
@@ -37,15 +44,30 @@ impl OrientationTargets {
     pub fn from_alphas(alpha: &[f64], batch: usize, objects: usize, device: &Device) -> Self {
         let mut bins = vec![0.0f32; batch * objects * ORIENTATION_BINS];
         let mut residual = vec![0.0f32; batch * objects * 2];
+        let mut bin_distance = vec![0.0f32; batch * objects * ORIENTATION_BINS];
+        let mut bin_residuals = vec![0.0f32; batch * objects * ORIENTATION_BINS * 2];
         for (i, &a) in alpha.iter().enumerate() {
             let (bin, r) = alpha_to_bin(a);
             bins[i * ORIENTATION_BINS + bin] = 1.0;
             residual[i * 2] = r.sin() as f32;
             residual[i * 2 + 1] = r.cos() as f32;
+            for k in 0..ORIENTATION_BINS {
+                let rk = wrap_angle(a - bin_center(k));
+                let j = i * ORIENTATION_BINS + k;
+                bin_distance[j] = rk.abs() as f32;
+                bin_residuals[j * 2] = rk.sin() as f32;
+                bin_residuals[j * 2 + 1] = rk.cos() as f32;
+            }
         }
+        let bins_shape = [batch, objects, ORIENTATION_BINS];
         Self {
-            bins: Tensor::from_data(TensorData::new(bins, [batch, objects, ORIENTATION_BINS]), device),
+            bins: Tensor::from_data(TensorData::new(bins, bins_shape), device),
             residual: Tensor::from_data(TensorData::new(residual, [batch, objects, 2]), device),
+            bin_distance: Tensor::from_data(TensorData::new(bin_distance, bins_shape), device),
+            bin_residuals: Tensor::from_data(
+                TensorData::new(bin_residuals, [batch, objects, ORIENTATION_BINS, 2]),
+                device,
+            ),
         }
     }
 }
@@ -247,8 +269,38 @@ fn multibin_loss(pred: Tensor<3>, target: &OrientationTargets) -> Tensor<2> {
     (ce + l1).reshape([b, m])
 }
 
+/// Per-object loss of overlapping bins (MonoFlex): bin `k` covers `|α − centre_k| ≤ π/4 + margin`; each bin's
+/// logit is a binary classification of "α in my range" (summed over the bins), and the residual L1 is averaged
+/// over the bins whose range contains α.
+///
+/// # Shapes
+/// - `pred`: `[batch, objects, 12]`; output `[batch, objects]`
+fn overlapping_multibin_loss(pred: Tensor<3>, target: &OrientationTargets, margin: f64) -> Tensor<2> {
+    let [b, m, _] = pred.dims();
+    let in_range = target
+        .bin_distance
+        .clone()
+        .lower_equal_elem(std::f64::consts::FRAC_PI_4 + margin)
+        .float(); // [batch, objects, 4]
+    let logits = pred.clone().slice(s![.., .., 0..ORIENTATION_BINS]); // [batch, objects, 4]
+    let out_of_range = in_range.clone().neg().add_scalar(1.0);
+    let bce = (log_sigmoid(logits.clone()) * in_range.clone() + log_sigmoid(logits.neg()) * out_of_range)
+        .sum_dim(2)
+        .neg(); // [batch, objects, 1]
+    let residuals = pred
+        .slice(s![.., .., ORIENTATION_BINS..3 * ORIENTATION_BINS])
+        .reshape([b, m, ORIENTATION_BINS, 2]); // [batch, objects, 4, 2]
+    let l1 = (residuals - target.bin_residuals.clone())
+        .abs()
+        .sum_dim(3)
+        .reshape([b, m, ORIENTATION_BINS]); // [batch, objects, 4]
+    // Every α lies in at least one range, so the count is ≥ 1 (padded entries carry α = 0).
+    let l1 = (l1 * in_range.clone()).sum_dim(2) / in_range.sum_dim(2).clamp_min(1.0); // [batch, objects, 1]
+    (bce + l1).reshape([b, m])
+}
+
 /// The orientation loss per object, with the orientation flip: `min(L(α), L(α + π))` where `modulo_pi` is 1,
-/// `L(α)` where it is 0.
+/// `L(α)` where it is 0; disjoint bins (see [`orientation_loss_with_margin`]).
 ///
 /// # Shapes
 /// - `pred`: `[batch, objects, 12]`, `modulo_pi`: `[batch, objects]`; output `[batch, objects]`
@@ -258,8 +310,30 @@ pub fn orientation_loss(
     flipped: &OrientationTargets,
     modulo_pi: Tensor<2>,
 ) -> Tensor<2> {
-    let direct = multibin_loss(pred.clone(), target);
-    let reversed = multibin_loss(pred, flipped);
+    orientation_loss_with_margin(pred, target, flipped, modulo_pi, 0.0)
+}
+
+/// [`orientation_loss`] with the bins' overlap `margin` ([`DetectorConfig::orientation_bin_margin`]): `0` is
+/// the softmax over disjoint bins, `> 0` the overlapping binary bins.
+///
+/// # Shapes
+/// - `pred`: `[batch, objects, 12]`, `modulo_pi`: `[batch, objects]`; output `[batch, objects]`
+pub fn orientation_loss_with_margin(
+    pred: Tensor<3>,
+    target: &OrientationTargets,
+    flipped: &OrientationTargets,
+    modulo_pi: Tensor<2>,
+    margin: f64,
+) -> Tensor<2> {
+    let loss = |pred: Tensor<3>, t: &OrientationTargets| {
+        if margin > 0.0 {
+            overlapping_multibin_loss(pred, t, margin)
+        } else {
+            multibin_loss(pred, t)
+        }
+    };
+    let direct = loss(pred.clone(), target);
+    let reversed = loss(pred, flipped);
     let best = direct.clone().min_pair(reversed);
     direct.clone() + (best - direct) * modulo_pi
 }
@@ -324,11 +398,12 @@ pub fn detection_loss(out: DetectorOutput, t: &DetectionTargets, config: &Detect
         * t.mask_3d.clone())
     .sum()
     .div_scalar(t.num_3d);
-    let orientation = (orientation_loss(
+    let orientation = (orientation_loss_with_margin(
         gather_at_cells(out.orientation, t.indices.clone()),
         &t.orientation,
         &t.orientation_flipped,
         t.modulo_pi.clone(),
+        config.orientation_bin_margin,
     ) * t.mask_3d.clone())
     .sum()
     .div_scalar(t.num_3d);
@@ -409,6 +484,108 @@ mod tests {
             wrong > 10.0,
             "a 90° error must cost under the flip loss too: {wrong}"
         );
+    }
+
+    /// A prediction confident in every overlapping bin containing `alpha` (and against the others), with each
+    /// in-range bin's exact residual; `winner` (if in range) gets the highest logit.
+    fn overlapping_prediction(alpha: f64, margin: f64, winner: usize, device: &Device) -> Tensor<3> {
+        let mut v = vec![0.0f32; 12];
+        for k in 0..ORIENTATION_BINS {
+            let r = wrap_angle(alpha - bin_center(k));
+            let inside = r.abs() <= std::f64::consts::FRAC_PI_4 + margin;
+            v[k] = match (inside, k == winner) {
+                (true, true) => 25.0,
+                (true, false) => 20.0,
+                (false, _) => -20.0,
+            };
+            v[ORIENTATION_BINS + 2 * k] = r.sin() as f32;
+            v[ORIENTATION_BINS + 2 * k + 1] = r.cos() as f32;
+        }
+        Tensor::from_data(TensorData::new(v, [1, 1, 12]), device)
+    }
+
+    fn overlapping_loss(pred: Tensor<3>, label_alpha: f64, modulo_pi: bool, margin: f64) -> f64 {
+        let device = Device::default();
+        let t = OrientationTargets::from_alphas(&[label_alpha], 1, 1, &device);
+        let f = OrientationTargets::from_alphas(&[label_alpha + std::f64::consts::PI], 1, 1, &device);
+        let m = Tensor::from_data(
+            TensorData::new(vec![if modulo_pi { 1.0f32 } else { 0.0 }], [1, 1]),
+            &device,
+        );
+        orientation_loss_with_margin(pred, &t, &f, m, margin).into_scalar::<f32>() as f64
+    }
+
+    #[test]
+    fn overlapping_bins_train_both_neighbours_of_an_angle_near_a_boundary() {
+        let device = Device::default();
+        let margin = std::f64::consts::PI / 6.0;
+        // 40° lies 5° inside bin 0 (centre 0°) and 50° from bin 1 (centre 90°): in both ranges (≤ 75°).
+        let alpha = 40f64.to_radians();
+        for winner in [0, 1] {
+            let exact = overlapping_loss(
+                overlapping_prediction(alpha, margin, winner, &device),
+                alpha,
+                false,
+                margin,
+            );
+            assert!(
+                exact < 1e-5,
+                "winner bin {winner}: loss of the exact prediction {exact}"
+            );
+        }
+        // Trained only in bin 0 (bin 1 claimed out of range) costs: the neighbour must learn the angle too.
+        let mut v: Vec<f32> = overlapping_prediction(alpha, margin, 0, &device)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        v[1] = -20.0;
+        let one_bin = overlapping_loss(
+            Tensor::from_data(TensorData::new(v, [1, 1, 12]), &device),
+            alpha,
+            false,
+            margin,
+        );
+        assert!(
+            one_bin > 10.0,
+            "a bin in range predicted out of range costs only {one_bin}"
+        );
+        // A wrong residual in the second in-range bin costs too.
+        let mut v: Vec<f32> = overlapping_prediction(alpha, margin, 0, &device)
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        v[ORIENTATION_BINS + 2] = 0.0;
+        v[ORIENTATION_BINS + 3] = 1.0;
+        let wrong = overlapping_loss(
+            Tensor::from_data(TensorData::new(v, [1, 1, 12]), &device),
+            alpha,
+            false,
+            margin,
+        );
+        assert!(
+            wrong > 0.2,
+            "a wrong residual in the neighbour bin costs only {wrong}"
+        );
+    }
+
+    #[test]
+    fn overlapping_bins_keep_the_orientation_flip() {
+        let device = Device::default();
+        let margin = std::f64::consts::PI / 6.0;
+        for alpha in [-2.8, -1.2, 0.0, 0.7, 1.9, 3.0] {
+            let flipped = wrap_angle(alpha + std::f64::consts::PI);
+            let pred = || overlapping_prediction(flipped, margin, 4, &device);
+            let free = overlapping_loss(pred(), alpha, true, margin);
+            assert!(
+                free < 1e-5,
+                "alpha {alpha}: flipped prediction under the flip loss {free}"
+            );
+            let costly = overlapping_loss(pred(), alpha, false, margin);
+            assert!(
+                costly > 10.0,
+                "alpha {alpha}: flipped prediction for a known heading only {costly}"
+            );
+        }
     }
 
     #[test]

@@ -105,6 +105,7 @@ fn the_detector_overfits_a_few_frames_and_then_finds_their_cars() {
     let batch = batch_tensor(&images, W, H, &device).unwrap();
     let batch_targets = DetectionTargets::from_images(&targets, &device);
 
+    device.seed(7);
     let mut model = config.init(&device);
     let mut optim = AdamWConfig::new().with_weight_decay(1e-5).init();
     let mut first = None;

@@ -5,7 +5,11 @@
 //! ```text
 //! cargo run --release -p ba2det-pipeline --example pseudo_synth -- [--frames=N] [seeds…]
 //! ```
-//! Writes each seed's dataset and pseudo-label outputs under `/tmp/ba2det-pseudo-synth/SEED/`.
+//! Writes each seed's dataset and pseudo-label outputs under `/tmp/ba2det-pseudo-synth/SEED/`. Also prints, against
+//! the hidden truth, the static points per parked car and the share of points on moving cars flagged dynamic.
+//! Tuning flags: `--box-cell=PX --box-fast=T --box-eig=E` (tracker inside boxes), `--contact=R` (ground-contact
+//! ratio, 0 off), `--dump-corners=FRAME` (a PNG of the live tracks); `DIAG=1` prints every object and moving track,
+//! `DIAG_TRACK=ID` the per-box stage-1 figures and cluster points of one label track.
 
 use std::path::PathBuf;
 
@@ -45,10 +49,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         )?;
         let render_s = start.elapsed().as_secs_f64();
         let input = open_sequences(&data, None)?.remove(0);
-        let sfm = SfmConfig {
+        let mut sfm = SfmConfig {
             pose_mode: PoseMode::Given,
             ..SfmConfig::default()
         };
+        let flag = |name: &str| -> Option<f64> {
+            args.iter()
+                .find_map(|a| a.strip_prefix(&format!("--{name}=")))
+                .and_then(|v| v.parse().ok())
+        };
+        if let Some(v) = flag("box-cell") {
+            sfm.tracker.box_cell_size = v as u32;
+        }
+        if let Some(v) = flag("box-fast") {
+            sfm.tracker.box_fast_threshold = v as f32;
+        }
+        if let Some(v) = flag("contact") {
+            sfm.contact_depth_ratio = v;
+        }
+        if let Some(v) = flag("box-eig") {
+            sfm.tracker.box_min_eigenvalue = v as f32;
+        }
+        if let Some(frame) = flag("dump-corners") {
+            dump_corners(
+                &input,
+                &sfm.tracker,
+                frame as usize,
+                &dir.join(format!("corners_{frame}.png")),
+            )?;
+        }
         let start = std::time::Instant::now();
         let (outcome, _) = run_sfm(&input, &sfm, &|_, _| {})?;
         let sfm_s = start.elapsed().as_secs_f64();
@@ -57,6 +86,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             continue;
         };
         let reconstruction = &result.reconstruction;
+        println!(
+            "  box tracks: {:?}; ground plane {:?}, rmse {:.3} px",
+            result.stats.box_tracks,
+            reconstruction
+                .ground_plane
+                .map(|g| (g.normal.into_inner(), g.offset)),
+            result.stats.reprojection_rmse_px
+        );
         let sequence = TrackingDataset::open(&data)?.load_sequence(&input.name)?;
         let labels = frame_labels(&sequence);
         let start = std::time::Instant::now();
@@ -98,6 +135,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         };
         let c = pseudo_label_quality(&gt, &as_frames(&complete.labels), &eval, |_| true);
         let a = pseudo_label_quality(&gt, &as_frames(&fitted.labels), &eval, |_| true);
+        print_point_diagnostics(seed, reconstruction, &sequence, &complete);
         let counts = complete.provenance.counts;
         println!(
             "seed {seed}: {} frames, {} points (render {render_s:.0} s, SfM {sfm_s:.1} s, pseudo {pseudo_s:.2} s); objects complete/incomplete/2D/moving/rejected {counts:?}",
@@ -121,5 +159,367 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             a.center_error_m.median.unwrap_or(f64::NAN)
         );
     }
+    Ok(())
+}
+
+/// Where the reconstructed points lie relative to the hidden ground truth: points per static car (≤ 50 m),
+/// their distance to the car's box surface, and the share of points on moving cars flagged dynamic.
+fn print_point_diagnostics(
+    seed: u64,
+    reconstruction: &ba2det_geom::Reconstruction,
+    sequence: &ba2det_data::kitti::dataset::Sequence,
+    labels: &ba2det_pipeline::pseudo::PseudoLabels,
+) {
+    use ba2det_geom::{Box3d, PointStatus, pose::CameraFromCamera};
+    use std::collections::{BTreeMap, HashSet};
+    let meta = sequence.meta.clone().unwrap_or_default();
+    // Static cars: the world box from the frame where the car is nearest; moving cars: a box per frame.
+    let mut static_boxes: BTreeMap<i64, (f64, Box3d)> = BTreeMap::new();
+    let mut moving_boxes: BTreeMap<(usize, i64), Box3d> = BTreeMap::new();
+    for l in &sequence.labels {
+        let (Some(b), Some(pose)) = (l.object.box3d(), sequence.pose(l.frame)) else {
+            continue;
+        };
+        let Some(frame) = sequence.frames.iter().position(|f| f.index == l.frame) else {
+            continue;
+        };
+        if meta.is_moving(l.track_id) == Some(true) {
+            moving_boxes.insert((frame, l.track_id), b);
+            continue;
+        }
+        if l.object.class.as_str() != "Car" {
+            continue;
+        }
+        let depth = b.bottom_center.coords.norm();
+        let world_from_camera: CameraFromCamera = pose.relabel();
+        if static_boxes.get(&l.track_id).is_none_or(|(d, _)| depth < *d) {
+            static_boxes.insert(l.track_id, (depth, b.transformed(&world_from_camera)));
+        }
+    }
+    let near: Vec<(i64, Box3d)> = static_boxes
+        .iter()
+        .filter(|(_, (d, _))| *d <= 50.0)
+        .map(|(id, (_, b))| (*id, *b))
+        .collect();
+    let surface_distance = |b: &Box3d, p: &nalgebra::Point3<f64>| {
+        let local = ba2det_geom::pose::rotation_about_y(b.yaw).inverse() * (p - b.bottom_center);
+        let d = b.dimensions;
+        let (hx, hz, hy) = (0.5 * d.length, 0.5 * d.width, 0.5 * d.height);
+        let q = nalgebra::Vector3::new(local.x.abs() - hx, (local.y + hy).abs() - hy, local.z.abs() - hz);
+        let outside = nalgebra::Vector3::new(q.x.max(0.0), q.y.max(0.0), q.z.max(0.0)).norm();
+        outside + q.x.max(q.y).max(q.z).min(0.0).abs()
+    };
+    let mut per_car = Vec::new();
+    let mut distances = Vec::new();
+    let mut dynamic_on_static = 0usize;
+    for (_, b) in &near {
+        let mut n = 0usize;
+        for p in &reconstruction.points {
+            if b.contains(&p.position_in_world, 0.3) {
+                match p.status {
+                    PointStatus::Static => {
+                        n += 1;
+                        distances.push(surface_distance(b, &p.position_in_world));
+                    }
+                    PointStatus::Dynamic => dynamic_on_static += 1,
+                    PointStatus::Ground => {}
+                }
+            }
+        }
+        per_car.push(n);
+    }
+    per_car.sort_unstable();
+    distances.sort_by(f64::total_cmp);
+    // Moving cars: a point is on one when the ray of most of its observations hits that car's box first.
+    let camera = &reconstruction.camera;
+    let origin = nalgebra::Point3::from(-camera.offset);
+    let hit = |b: &Box3d, ray: &nalgebra::Vector3<f64>| -> Option<f64> {
+        let r = ba2det_geom::pose::rotation_about_y(b.yaw).inverse();
+        let o = r * (origin - b.bottom_center);
+        let d = r * ray;
+        let dims = b.dimensions;
+        let lo = [-0.5 * dims.length, -dims.height, -0.5 * dims.width];
+        let hi = [0.5 * dims.length, 0.0, 0.5 * dims.width];
+        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+        for k in 0..3 {
+            if d[k].abs() < 1e-12 {
+                if o[k] < lo[k] || o[k] > hi[k] {
+                    return None;
+                }
+                continue;
+            }
+            let (a, c) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+            t0 = t0.max(a.min(c));
+            t1 = t1.min(a.max(c));
+        }
+        (t0 <= t1).then_some(t0)
+    };
+    let mut on_moving = [0usize; 3];
+    let mut moving_static_ids = HashSet::new();
+    let mut per_track: BTreeMap<i64, (usize, usize, Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for (i, p) in reconstruction.points.iter().enumerate() {
+        let mut votes = 0usize;
+        let mut first_track = None;
+        for o in &p.observations {
+            let ray = camera.ray(&o.pixel);
+            let mut nearest: Option<(f64, bool)> = None;
+            for l in sequence
+                .labels
+                .iter()
+                .filter(|l| sequence.frames.get(o.frame).is_some_and(|f| f.index == l.frame))
+            {
+                let Some(b) = l.object.box3d() else { continue };
+                if let Some(t) = hit(&b, &ray)
+                    && nearest.is_none_or(|(t0, _)| t < t0)
+                {
+                    nearest = Some((t, moving_boxes.contains_key(&(o.frame, l.track_id))));
+                    if o.frame == p.observations[0].frame {
+                        first_track = moving_boxes
+                            .contains_key(&(o.frame, l.track_id))
+                            .then_some(l.track_id);
+                    }
+                }
+            }
+            if nearest.is_some_and(|(_, m)| m) {
+                votes += 1;
+            }
+        }
+        if 2 * votes > p.observations.len() {
+            on_moving[p.status as usize] += 1;
+            if p.status == PointStatus::Static {
+                moving_static_ids.insert(i);
+            }
+            if let (Some(o), Some(track)) = (p.observations.first(), first_track) {
+                // Depth ratio: triangulated over true depth along the first ray.
+                let pose = reconstruction.camera_from_world(o.frame);
+                if let (Some(pose), Some(b)) = (pose, moving_boxes.get(&(o.frame, track))) {
+                    let q = pose.transform_point(&p.position_in_world);
+                    if let Some(t) = hit(b, &camera.ray(&o.pixel)) {
+                        let e = per_track
+                            .entry(track)
+                            .or_insert((0usize, 0usize, Vec::new(), Vec::new()));
+                        if p.status == PointStatus::Static {
+                            e.0 += 1
+                        } else {
+                            e.1 += 1
+                        }
+                        e.2.push((q - origin).norm() / t);
+                        e.3.push(
+                            reconstruction
+                                .ground_plane
+                                .map_or(f64::NAN, |g| g.signed_distance(&p.position_in_world)),
+                        );
+                    }
+                }
+            }
+        }
+    }
+    let leaked: usize = labels
+        .objects
+        .iter()
+        .filter(|o| o.outcome == ba2det_geom::cluster::ClusterOutcome::Object)
+        .map(|o| o.points.iter().filter(|p| moving_static_ids.contains(p)).count())
+        .sum();
+    if std::env::var("DIAG").is_ok() {
+        for (id, (st, dy, mut k, mut hgt)) in per_track {
+            k.sort_by(f64::total_cmp);
+            hgt.sort_by(f64::total_cmp);
+            let m = |v: &[f64], f: f64| {
+                v.get(((v.len() as f64 - 1.0) * f) as usize)
+                    .copied()
+                    .unwrap_or(f64::NAN)
+            };
+            println!(
+                "    moving track {id}: static {st} dynamic {dy}, depth ratio p10/50/90 {:.2}/{:.2}/{:.2}, height p10/50/90 {:.2}/{:.2}/{:.2}",
+                m(&k, 0.1),
+                m(&k, 0.5),
+                m(&k, 0.9),
+                m(&hgt, 0.1),
+                m(&hgt, 0.5),
+                m(&hgt, 0.9)
+            );
+        }
+    }
+    if std::env::var("DIAG").is_ok() {
+        // Per object: what clustering concluded against the hidden truth.
+        let mut world_gt: BTreeMap<i64, Box3d> = BTreeMap::new();
+        for l in &sequence.labels {
+            if let (Some(b), Some(pose)) = (l.object.box3d(), sequence.pose(l.frame)) {
+                let w: CameraFromCamera = pose.relabel();
+                world_gt.entry(l.track_id).or_insert(b.transformed(&w));
+            }
+        }
+        for (object, r) in labels.objects.iter().zip(&labels.provenance.objects) {
+            let moving = r.label_track_ids.iter().any(|&t| meta.is_moving(t) == Some(true));
+            let iou = match (
+                r.box_in_world,
+                r.label_track_ids.first().and_then(|t| world_gt.get(t)),
+            ) {
+                (Some(a), Some(b)) if !moving => ba2det_geom::iou::bev_iou(&a, b),
+                _ => f64::NAN,
+            };
+            let depth = r
+                .label_track_ids
+                .first()
+                .and_then(|t| static_boxes.get(t))
+                .map_or(f64::NAN, |x| x.0);
+            let gt_box = r.label_track_ids.first().and_then(|t| world_gt.get(t));
+            let inside = gt_box.map_or(0, |b| {
+                reconstruction
+                    .points
+                    .iter()
+                    .filter(|p| p.status == PointStatus::Static && b.contains(&p.position_in_world, 0.3))
+                    .count()
+            });
+            let own = gt_box.map_or(0, |b| {
+                object
+                    .points
+                    .iter()
+                    .filter(|&&p| b.contains(&reconstruction.points[p].position_in_world, 0.3))
+                    .count()
+            });
+            print!(
+                "    [static in GT box {inside}, cluster {} of which in box {own}] ",
+                object.points.len()
+            );
+            if let (Ok(want), Some(b)) = (std::env::var("DIAG_TRACK"), gt_box)
+                && r.label_track_ids.iter().any(|t| t.to_string() == want)
+            {
+                println!("\n      GT {b:?}\n      fit {:?}", r.box_in_world);
+                for &p in &object.points {
+                    let q = reconstruction.points[p].position_in_world;
+                    let local = ba2det_geom::pose::rotation_about_y(b.yaw).inverse() * (q - b.bottom_center);
+                    println!(
+                        "      pt {:.2} {:.2} {:.2} in {}",
+                        local.x,
+                        local.y,
+                        local.z,
+                        b.contains(&q, 0.3)
+                    );
+                }
+                let index = ba2det_geom::cluster::BoxPointIndex::new(reconstruction);
+                let config = ba2det_geom::cluster::ClusterConfig::default();
+                println!();
+                for at in &object.boxes {
+                    let bbox = sequence.labels_in_frame(sequence.frames[at.frame].index)[at.box_index]
+                        .object
+                        .bbox;
+                    let local = ba2det_geom::cluster::cluster_box(
+                        reconstruction,
+                        &index,
+                        *at,
+                        &bbox,
+                        0.9,
+                        &config.local,
+                    );
+                    let all = index.points_in(*at);
+                    let on = |v: &[usize]| {
+                        v.iter()
+                            .filter(|&&p| b.contains(&reconstruction.points[p].position_in_world, 0.3))
+                            .count()
+                    };
+                    let st = |v: &[usize], s: PointStatus| {
+                        v.iter()
+                            .filter(|&&p| reconstruction.points[p].status == s)
+                            .count()
+                    };
+                    println!(
+                        "      frame {} box {:?}: observed {} (on car {}, static {} ground {} dynamic {}), candidates {} (on car {}), chosen {} (on car {}), fill {:.2}, depth {:.1}",
+                        at.frame,
+                        [bbox.x1 as i32, bbox.y1 as i32, bbox.x2 as i32, bbox.y2 as i32],
+                        all.len(),
+                        on(all),
+                        st(all, PointStatus::Static),
+                        st(all, PointStatus::Ground),
+                        st(all, PointStatus::Dynamic),
+                        local.candidates.len(),
+                        on(&local.candidates),
+                        local.points.len(),
+                        on(&local.points),
+                        local.fill,
+                        local.median_depth
+                    );
+                }
+            }
+            println!(
+                "    object {:?} moving {moving} nearest {depth:.0} m: {:?} {:?}, {} boxes, {} points, dynamic {:.2}, span {:?}, observed {:?}, BEV IoU {iou:.2}",
+                r.label_track_ids,
+                r.provenance,
+                r.outcome,
+                r.boxes,
+                r.point_count,
+                r.dynamic_fraction,
+                r.view_span_deg.map(|v| v.round()),
+                r.observed.map(|d| [
+                    (d.length * 10.0).round() / 10.0,
+                    (d.width * 10.0).round() / 10.0,
+                    (d.height * 10.0).round() / 10.0
+                ])
+            );
+        }
+    }
+    let total_moving: usize = on_moving.iter().sum();
+    let q = |v: &[usize], f: f64| {
+        v.get(((v.len() as f64 - 1.0) * f).round() as usize)
+            .copied()
+            .unwrap_or(0)
+    };
+    println!(
+        "  points: {} static cars ≤ 50 m, static points per car p25/median/p75 {}/{}/{}, cars with ≥ 30: {}, \
+         median distance to box surface {:.3} m, dynamic points in static cars {dynamic_on_static}",
+        near.len(),
+        q(&per_car, 0.25),
+        q(&per_car, 0.5),
+        q(&per_car, 0.75),
+        per_car.iter().filter(|&&n| n >= 30).count(),
+        distances.get(distances.len() / 2).copied().unwrap_or(f64::NAN)
+    );
+    println!(
+        "  seed {seed} moving cars: {total_moving} points on them, static/ground/dynamic {on_moving:?}, flagged \
+         dynamic {:.3}; static points of moving cars inside object clusters: {leaked}",
+        on_moving[PointStatus::Dynamic as usize] as f64 / total_moving.max(1) as f64
+    );
+}
+
+/// Tracks frames `0..=frame` and draws the live tracks of `frame` (red inside boxes, green elsewhere).
+fn dump_corners(
+    input: &ba2det_pipeline::reconstruct::SequenceInput,
+    config: &ba2det_geom::sfm::TrackerConfig,
+    frame: usize,
+    path: &std::path::Path,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use ba2det_geom::sfm::{GrayImage, KltTracker, box_index_of};
+    let mut tracker = KltTracker::new(config.clone());
+    let mut last = None;
+    for (i, p) in input.image_paths.iter().enumerate().take(frame + 1) {
+        let img = image::open(p)?.to_luma8();
+        let (w, h) = img.dimensions();
+        tracker.push_with_boxes(GrayImage::new(w, h, img.as_raw())?, &input.boxes[i])?;
+        last = Some(image::open(p)?.to_rgb8());
+    }
+    let Some(mut rgb) = last else { return Ok(()) };
+    let boxes = &input.boxes[frame];
+    let (mut inside, mut total) = (0usize, 0usize);
+    for (_, px) in tracker.live() {
+        let in_box = box_index_of(boxes, &px).is_some();
+        inside += usize::from(in_box);
+        total += 1;
+        let color = if in_box {
+            image::Rgb([255, 0, 0])
+        } else {
+            image::Rgb([0, 255, 0])
+        };
+        for (dx, dy) in [(0i64, 0i64), (1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (x, y) = (px.x.round() as i64 + dx, px.y.round() as i64 + dy);
+            if x >= 0 && y >= 0 && (x as u32) < rgb.width() && (y as u32) < rgb.height() {
+                rgb.put_pixel(x as u32, y as u32, color);
+            }
+        }
+    }
+    println!(
+        "  frame {frame}: {total} live tracks, {inside} in boxes -> {}",
+        path.display()
+    );
+    rgb.save(path)?;
     Ok(())
 }

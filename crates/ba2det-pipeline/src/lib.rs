@@ -9,11 +9,14 @@
 //!   tracking-format pseudo labels, a provenance file and a bird's-eye picture.
 //! - [`labels`]: label sets (per-sequence label files plus which headings are known only modulo π), the
 //!   format every stage writes and the detector trains on.
+//! - [`lba`]: moving-object labels from a detector's boxes: 3D tracking, KLT keypoints, object-centric local BA
+//!   per track, 2D gating onto the given labels, and merging with a base label set.
 
 #![deny(missing_docs)]
 
 mod error;
 pub mod labels;
+pub mod lba;
 pub mod pseudo;
 pub mod reconstruct;
 

@@ -92,9 +92,22 @@ pub fn labels_for_model(
     scale: (f64, f64),
     max_depth: f64,
 ) -> Vec<ObjectLabel> {
+    labels_with_headings(objects, &[], model, scale, max_depth)
+}
+
+/// As [`labels_for_model`], with `headings[i]` the heading knowledge of `objects[i]` ([`Heading::Known`]
+/// for objects without an entry). Objects without 3D fields (KITTI's unknown values) become 2D-only labels.
+pub fn labels_with_headings(
+    objects: &[KittiObject],
+    headings: &[Heading],
+    model: &DetectorConfig,
+    scale: (f64, f64),
+    max_depth: f64,
+) -> Vec<ObjectLabel> {
     objects
         .iter()
-        .filter_map(|o| {
+        .enumerate()
+        .filter_map(|(i, o)| {
             let class = model.class_index(o.class.as_str())?;
             let box3d = o
                 .box3d()
@@ -103,7 +116,7 @@ pub fn labels_for_model(
                 class,
                 box2d: o.bbox.scaled(scale.0, scale.1),
                 box3d,
-                heading: Heading::Known,
+                heading: headings.get(i).copied().unwrap_or_default(),
             })
         })
         .collect()
@@ -193,7 +206,13 @@ impl DetectionBatcher {
         let rgb = load_rgb(&item.image_path)?;
         let prepared = prepare_image(&rgb, &item.camera, &self.model);
         let (mut image, mut camera) = (prepared.image, prepared.camera);
-        let mut labels = labels_for_model(&item.objects, &self.model, prepared.scale, self.data.max_depth);
+        let mut labels = labels_with_headings(
+            &item.objects,
+            &item.headings,
+            &self.model,
+            prepared.scale,
+            self.data.max_depth,
+        );
         if let Some(rng) = rng {
             let aug = &self.data.augment;
             if rng.random_bool(aug.flip_probability.clamp(0.0, 1.0)) {

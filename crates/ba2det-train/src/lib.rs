@@ -1,9 +1,12 @@
 //! # ba2det-train
 //!
-//! Training stages of ba2det on top of `ba2det-model`: the dataset of frames from the KITTI tracking layout,
-//! the batcher (resize, flip and photometric augmentation, target encoding), per-epoch validation with
-//! `ba2det-eval`, curves, and the supervised training run ([`train_supervised`]). The `ba2det-train` binary
-//! selects the backend by feature (`flex` default, `ndarray`, `wgpu`); this library takes a `Device`.
+//! Training stages of ba2det on top of `ba2det-model`: the dataset of frames from the KITTI tracking layout
+//! (ground truth or a label set), the batcher (resize, flip and photometric augmentation, target encoding),
+//! per-epoch validation with `ba2det-eval`, curves, the detector training run ([`train_detector`],
+//! [`train_supervised`]), the BA²-Det stages over one run folder ([`stages`]: `gba`, `lba`, `retrain`),
+//! relabelling ([`relabel`]) and the one-command demo with its report ([`demo`], [`report`]). The
+//! `ba2det-train` binary selects the backend by feature (`flex` default, `ndarray`, `wgpu`); this library takes
+//! a `Device`.
 
 #![deny(missing_docs)]
 
@@ -11,8 +14,11 @@ pub mod batcher;
 pub mod config;
 pub mod curves;
 pub mod dataset;
+pub mod demo;
 mod error;
 pub mod inference;
+pub mod relabel;
+pub mod report;
 pub mod stages;
 pub mod training;
 pub mod validation;
@@ -29,7 +35,7 @@ pub use dataset::{DetectionDataset, DetectionItem};
 pub use error::TrainError;
 pub use inference::Predictor;
 pub use stages::{Ba2detConfig, RunLayout, StageOptions};
-pub use training::{TrainOptions, TrainSummary, train_supervised};
+pub use training::{LabelSource, TrainOptions, TrainSummary, train_detector, train_supervised};
 pub use validation::ValidationMetrics;
 
 #[cfg(all(test, feature = "flex", any(feature = "ndarray", feature = "wgpu")))]

@@ -14,7 +14,12 @@
 //!   checkpoints/latest.json      the newest checkpoint, epochs done and step (what --resume reads)
 //!   model/                       the final checkpoint
 //!   train_log.csv, validation.csv, curves.png
+//!   summary.json                 the TrainSummary, written last (its presence marks a finished run)
 //! ```
+//!
+//! The labels come from the dataset's 3D ground truth ([`train_supervised`]) or from a label set folder of
+//! pseudo labels ([`train_detector`] with [`LabelSource::LabelSet`]); validation always scores against the
+//! dataset's 3D ground truth of the validation sequences.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -78,6 +83,20 @@ pub struct TrainSummary {
     pub steps_per_second: f64,
 }
 
+/// Where the training labels come from.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum LabelSource {
+    /// The dataset's own `label_02` (3D ground truth, every heading known).
+    #[default]
+    GroundTruth,
+    /// A label set folder (`DIR/label_02/SSSS.txt` + `DIR/heading/SSSS.json`, see
+    /// [`ba2det_pipeline::labels`]): pseudo labels, some 2D-only, some with a heading known only modulo π.
+    LabelSet(PathBuf),
+}
+
+/// The summary a finished run leaves in its folder.
+pub const SUMMARY_FILE: &str = "summary.json";
+
 /// `checkpoints/latest.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct LatestCheckpoint {
@@ -113,12 +132,36 @@ pub fn train_supervised(
     device: &Device,
     options: &TrainOptions,
 ) -> Result<TrainSummary, TrainError> {
+    train_detector(run, data_root, &LabelSource::GroundTruth, config, device, options)
+}
+
+/// Trains the detector on the KITTI tracking folder `data_root` (images, calibration) with the training labels
+/// from `labels`, writing into `run`; validation scores the dataset's 3D ground truth of the validation
+/// sequences. With a label set, each object's heading comes from the set's heading file (the orientation-flip
+/// loss for modulo-π tracks) and objects without 3D fields get only the heatmap and 2D terms.
+///
+/// # Errors
+/// As [`train_supervised`]; a label-set file that is missing or malformed, named.
+pub fn train_detector(
+    run: &Path,
+    data_root: &Path,
+    labels: &LabelSource,
+    config: &TrainingConfig,
+    device: &Device,
+    options: &TrainOptions,
+) -> Result<TrainSummary, TrainError> {
     let start = Instant::now();
     config.validate().map_err(|reason| TrainError::Config {
         path: run.join(RUN_CONFIG_FILE),
         reason,
     })?;
     std::fs::create_dir_all(run).map_err(|e| output_error(format!("{}: {e}", run.display())))?;
+    // The summary marks a finished run; this invocation's config replaces the old one before any step.
+    let summary_path = run.join(SUMMARY_FILE);
+    if summary_path.is_file() {
+        std::fs::remove_file(&summary_path)
+            .map_err(|e| output_error(format!("{}: {e}", summary_path.display())))?;
+    }
     let toml = config.to_toml().map_err(output_error)?;
     write_atomic(&run.join(RUN_CONFIG_FILE), toml.as_bytes()).map_err(output_error)?;
 
@@ -128,12 +171,21 @@ pub fn train_supervised(
         &config.data.train_sequences,
         &config.data.val_sequences,
     )?;
-    let train = DetectionDataset::from_tracking(
-        &dataset,
-        &train_names,
-        config.data.train_frame_step,
-        options.skip_bad,
-    )?;
+    let train = match labels {
+        LabelSource::GroundTruth => DetectionDataset::from_tracking(
+            &dataset,
+            &train_names,
+            config.data.train_frame_step,
+            options.skip_bad,
+        )?,
+        LabelSource::LabelSet(dir) => DetectionDataset::from_label_set(
+            &dataset,
+            dir,
+            &train_names,
+            config.data.train_frame_step,
+            options.skip_bad,
+        )?,
+    };
     let val =
         DetectionDataset::from_tracking(&dataset, &val_names, config.data.val_frame_step, options.skip_bad)?;
     if train.items().is_empty() {
@@ -142,9 +194,13 @@ pub fn train_supervised(
         )));
     }
     tracing::info!(
-        "training on {} frames of {:?}, validating on {} frames of {:?}",
+        "training on {} frames of {:?} ({}), validating on {} frames of {:?}",
         train.items().len(),
         train_names,
+        match labels {
+            LabelSource::GroundTruth => "3D ground truth".to_string(),
+            LabelSource::LabelSet(dir) => format!("labels of {}", dir.display()),
+        },
         val.items().len(),
         val_names
     );
@@ -168,6 +224,8 @@ pub fn train_supervised(
         );
         (model, latest.epochs_done, latest.step, Some(latest.checkpoint))
     } else {
+        // Seeded so that two runs of one config start from the same weights (the backend's RNG may be global).
+        train_device.seed(config.seed);
         (config.model.init(&train_device), 0, 0, None)
     };
     let mut optim = AdamWConfig::new()
@@ -325,7 +383,7 @@ pub fn train_supervised(
         seconds,
         steps_per_second: (step - steps_at_start) as f64 / seconds.max(1e-9),
     };
-    write_json_atomic(&run.join("summary.json"), &summary)?;
+    write_json_atomic(&summary_path, &summary)?;
     Ok(summary)
 }
 

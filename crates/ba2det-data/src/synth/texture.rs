@@ -351,16 +351,23 @@ fn leaves(x: i32, y: i32, seed: u32) -> [f32; 3] {
 }
 
 fn car_paint(x: i32, y: i32, seed: u32) -> [f32; 3] {
-    // Grey, tinted per car; door seams every ~1.1 m and a darker rocker strip at the bottom.
+    // Grey, tinted per car; door seams every ~1.1 m and a darker rocker strip at the bottom. Road dirt and wear:
+    // blotches of 6–12 cm, denser towards the sills, and a faint mottling (real paint is never uniform, and
+    // structure-from-motion needs that texture to put points on car bodies).
     let seam = matches!(x.rem_euclid(72), 0 | 1);
     let rocker = y >= 112;
-    let n = fbm(x as f32, y as f32, 32.0, 2, 128, seed) - 0.5;
+    let (xf, yf) = (x as f32, y as f32);
+    let n = fbm(xf, yf, 32.0, 2, 128, seed) - 0.5;
+    let mottle = fbm(xf, yf, 16.0, 3, 128, seed ^ 0x77) - 0.5;
+    let blot = value_noise(xf, yf, 8.0, 128, seed ^ 0x51).max(value_noise(xf, yf, 4.0, 128, seed ^ 0x52));
+    let threshold = 0.8 - 0.1 * (yf / 128.0);
+    let dirt = ((blot - threshold) / 0.1).clamp(0.0, 1.0);
     let v = if seam {
         0.35
     } else if rocker {
-        0.6
+        0.6 - 0.15 * dirt
     } else {
-        0.92 + 0.06 * n + 0.03 * (unit(hash3(x, y, seed)) - 0.5)
+        (0.92 + 0.06 * n + 0.1 * mottle + 0.03 * (unit(hash3(x, y, seed)) - 0.5)) * (1.0 - 0.25 * dirt)
     };
     [v, v, v]
 }

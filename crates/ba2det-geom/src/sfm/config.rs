@@ -49,6 +49,15 @@ pub struct SfmConfig {
     pub dynamic_rmse_px: f64,
     /// Points seen in boxes that lie more than this below the road plane are flagged dynamic, metres.
     pub below_ground_m: f64,
+    /// Ground-contact test of points seen in boxes: a point nearer to the camera than `contact_depth_ratio` × the
+    /// depth where its box's bottom edge meets the road, minus [`SfmConfig::contact_depth_slack_m`], cannot lie on
+    /// that (static) object; such points are flagged dynamic (an oncoming car triangulates too near). 0 disables.
+    pub contact_depth_ratio: f64,
+    /// Slack of the ground-contact test for overhangs (bumpers in front of the wheels), metres.
+    pub contact_depth_slack_m: f64,
+    /// The ground-contact test applies only where the contact lies nearer than this, metres: farther, a pixel of
+    /// the box's bottom edge spans metres of road and small tilts of the fitted plane shift the contact a lot.
+    pub contact_max_depth_m: f64,
     /// Camera height above the road for the metric scale, metres (KITTI: 1.65).
     pub camera_height_m: f64,
     /// Ground plane RANSAC (its `inlier_distance` is metric, applied after scaling).
@@ -79,6 +88,9 @@ impl Default for SfmConfig {
             outlier_px: 2.5,
             dynamic_rmse_px: 1.5,
             below_ground_m: 0.3,
+            contact_depth_ratio: 0.85,
+            contact_depth_slack_m: 1.0,
+            contact_max_depth_m: 35.0,
             camera_height_m: 1.65,
             ground: PlaneRansacConfig {
                 inlier_distance: 0.08,

@@ -10,6 +10,6 @@ pub mod sequential;
 pub mod tracker;
 
 pub use config::{PoseMode, SfmConfig};
-pub use report::{LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
+pub use report::{BoxTrackStats, LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
 pub use sequential::{SequentialSfm, box_index_of};
 pub use tracker::{GrayImage, KltTracker, Track, TrackerConfig};

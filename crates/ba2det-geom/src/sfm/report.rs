@@ -126,6 +126,26 @@ pub struct SfmStats {
     pub camera_height_m: Option<f64>,
     /// Time per stage.
     pub times: StageTimes,
+    /// What became of the tracks inside 2D boxes.
+    #[serde(default)]
+    pub box_tracks: BoxTrackStats,
+}
+
+/// What became of the feature tracks that fall inside a 2D box in some frame (the object points).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct BoxTrackStats {
+    /// Tracks with at least two pixels in registered frames.
+    pub tracks: usize,
+    /// Of which triangulated.
+    pub triangulated: usize,
+    /// Not triangulated: parallax below the minimum.
+    pub low_parallax: usize,
+    /// Flagged dynamic: reprojection RMSE above the threshold.
+    pub dynamic_rmse: usize,
+    /// Flagged dynamic: under the road plane.
+    pub dynamic_below_ground: usize,
+    /// Flagged dynamic: nearer than their box's ground contact.
+    pub dynamic_contact: usize,
 }
 
 /// A reconstruction and its figures.

@@ -25,7 +25,7 @@ use crate::ba::{BaConfig, BaObservation, Correspondence, bundle_adjust, refine_p
 use crate::ground::{PlaneRansacConfig, fit_plane_ransac};
 use crate::reconstruction::{PointObservation, PointStatus, ReconstructedFrame, ScenePoint};
 use crate::sfm::config::{PoseMode, SfmConfig};
-use crate::sfm::report::{LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
+use crate::sfm::report::{BoxTrackStats, LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
 use crate::sfm::tracker::{GrayImage, KltTracker, Track};
 use crate::triangulation::{PosedPixel, TriangulationConfig, reprojection_errors, triangulate};
 use crate::{
@@ -83,12 +83,17 @@ struct Solver<'a> {
     /// Per track: box index per pixel.
     track_boxes: Vec<Vec<Option<usize>>>,
     in_box: Vec<bool>,
+    /// Per frame: its 2D boxes.
+    frame_boxes: Vec<Vec<Box2d>>,
+    /// Image width and height, pixels.
+    image_size: (f64, f64),
     poses: Vec<Option<CameraFromWorld>>,
     point_of_track: Vec<Option<usize>>,
     points: Vec<PointState>,
     registered_order: Vec<usize>,
     fixed_frames: Vec<usize>,
     window_ba_runs: usize,
+    box_stats: BoxTrackStats,
 }
 
 impl SequentialSfm {
@@ -131,7 +136,7 @@ impl SequentialSfm {
             });
         }
         let start = Instant::now();
-        self.tracker.push(image)?;
+        self.tracker.push_with_boxes(image, boxes)?;
         self.prune_with_essential_matrix();
         self.frames.push(FrameInput {
             boxes: boxes.to_vec(),
@@ -240,11 +245,14 @@ impl SequentialSfm {
             tracks,
             track_boxes,
             in_box,
+            frame_boxes: frames.iter().map(|f| f.boxes.clone()).collect(),
+            image_size: (f64::from(camera.width), f64::from(camera.height)),
             poses: vec![None; n],
             points: Vec::new(),
             registered_order: Vec::new(),
             fixed_frames: Vec::new(),
             window_ba_runs: 0,
+            box_stats: BoxTrackStats::default(),
         };
         let mut stats = SfmStats {
             frames: n,
@@ -716,8 +724,26 @@ impl Solver<'_> {
             ..self.config.triangulation
         };
         for t in 0..self.tracks.len() {
-            if self.in_box[t] && self.point_of_track[t].is_none() {
-                self.try_triangulate(t, &cfg);
+            if !self.in_box[t] || self.point_of_track[t].is_some() {
+                continue;
+            }
+            let views = self.views(t, None);
+            if views.len() < 2 {
+                continue;
+            }
+            self.box_stats.tracks += 1;
+            match triangulate(&self.k, &views, &cfg) {
+                Ok(p) => {
+                    self.box_stats.triangulated += 1;
+                    self.point_of_track[t] = Some(self.points.len());
+                    self.points.push(PointState {
+                        track: t,
+                        position: p.position_in_world,
+                        rejected: vec![false; self.tracks[t].pixels.len()],
+                        status: PointStatus::Static,
+                    });
+                }
+                Err(_) => self.box_stats.low_parallax += 1,
             }
         }
     }
@@ -739,20 +765,104 @@ impl Solver<'_> {
             let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
             if !rmse.is_finite() || rmse > self.config.dynamic_rmse_px {
                 self.points[j].status = PointStatus::Dynamic;
+                if self.in_box[t] {
+                    self.box_stats.dynamic_rmse += 1;
+                }
             }
         }
     }
 
     /// A point seen inside boxes that lies under the road is impossible for a static point (a moving car
     /// triangulated with the wrong depth): flagged dynamic.
+    ///
+    /// Also the ground-contact test ([`SfmConfig::contact_depth_ratio`]): in most of the frames where it applies, a
+    /// point of a box must not be nearer than where the box's bottom edge meets the road.
     fn flag_dynamic_objects(&mut self, plane: Option<&Plane>) {
-        if let Some(plane) = plane {
-            for p in &mut self.points {
-                if self.in_box[p.track] && plane.signed_distance(&p.position) < -self.config.below_ground_m {
-                    p.status = PointStatus::Dynamic;
+        let Some(plane) = plane else { return };
+        let contact = self.contact_depths(plane);
+        for j in 0..self.points.len() {
+            let t = self.points[j].track;
+            if !self.in_box[t] {
+                continue;
+            }
+            let p = &self.points[j];
+            if p.status == PointStatus::Dynamic {
+                continue;
+            }
+            if plane.signed_distance(&p.position) < -self.config.below_ground_m {
+                self.points[j].status = PointStatus::Dynamic;
+                self.box_stats.dynamic_below_ground += 1;
+                continue;
+            }
+            if self.config.contact_depth_ratio <= 0.0 {
+                continue;
+            }
+            let track = &self.tracks[t];
+            let (mut applicable, mut violated) = (0usize, 0usize);
+            for (i, b) in self.track_boxes[t].iter().enumerate() {
+                let f = track.first_frame + i;
+                let (Some(b), Some(pose)) = (b, self.poses[f]) else {
+                    continue;
+                };
+                let Some(z_contact) = contact[f][*b] else { continue };
+                if z_contact > self.config.contact_max_depth_m {
+                    continue;
+                }
+                applicable += 1;
+                let depth = pose.transform_point(&p.position).z;
+                if depth < self.config.contact_depth_ratio * z_contact - self.config.contact_depth_slack_m {
+                    violated += 1;
                 }
             }
+            if violated > 0 && 2 * violated >= applicable {
+                self.points[j].status = PointStatus::Dynamic;
+                self.box_stats.dynamic_contact += 1;
+            }
         }
+    }
+
+    /// Per frame and box: the depth (camera z) where the ray through the middle of the box's bottom edge meets
+    /// the road, when that edge is likely the object's own ground contact: not at the image's bottom border (a
+    /// truncated object) and not covered by another box reaching lower (an occluder).
+    fn contact_depths(&self, plane: &Plane) -> Vec<Vec<Option<f64>>> {
+        let (_, height) = self.image_size;
+        let k = &self.k;
+        self.frame_boxes
+            .iter()
+            .enumerate()
+            .map(|(f, boxes)| {
+                let Some(pose) = self.poses[f] else {
+                    return vec![None; boxes.len()];
+                };
+                let world_from_camera = pose.inverse();
+                let centre = Point3::from(world_from_camera.translation());
+                boxes
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| {
+                        let u = 0.5 * (b.x1 + b.x2);
+                        let covered = boxes.iter().enumerate().any(|(j, o)| {
+                            j != i
+                                && o.y2 > b.y2
+                                && o.y1 < b.y2
+                                && o.x2.min(b.x2) - o.x1.max(b.x1) > 0.2 * (b.x2 - b.x1)
+                        });
+                        if covered || b.y2 >= height - 3.0 || b.y2 <= k.cy {
+                            return None;
+                        }
+                        let ray = Vector3::new((u - k.cx) / k.fx, (b.y2 - k.cy) / k.fy, 1.0);
+                        let direction = world_from_camera.transform_vector(&ray);
+                        let along = plane.normal.dot(&direction);
+                        if along >= -1e-9 {
+                            return None;
+                        }
+                        let s = -plane.signed_distance(&centre) / along;
+                        let hit = centre + direction * s;
+                        Some(pose.transform_point(&hit).z)
+                    })
+                    .collect()
+            })
+            .collect()
     }
 
     fn ground(&mut self, camera: &PinholeCamera, stats: &mut SfmStats) -> (Option<Plane>, ScaleSource) {
@@ -805,7 +915,11 @@ impl Solver<'_> {
                     min_inliers: 20,
                     ..cfg
                 };
-                let fit = fit_plane_ransac(&corridor_pts, &Point3::origin(), &cfg).ok();
+                // Corridor points can lie close to one line (lane markings straight ahead), around which planes of
+                // any tilt fit: keep the corridor plane only when it agrees with the first one within 10°.
+                let fit = fit_plane_ransac(&corridor_pts, &Point3::origin(), &cfg)
+                    .ok()
+                    .filter(|f| f.plane.normal.dot(&first.plane.normal) >= 10f64.to_radians().cos());
                 let (plane, inliers): (Plane, Vec<usize>) = match fit {
                     Some(fit) => (fit.plane, fit.inliers.iter().map(|&i| corridor[i]).collect()),
                     None => (first.plane, first.inliers.clone()),
@@ -955,7 +1069,11 @@ impl Solver<'_> {
                 position_in_world: p.position,
                 observations,
                 status: p.status,
-                reprojection_rmse: (sq / errors.len() as f64).sqrt(),
+                // A dynamic point keeps its rejected observations, whose error can be infinite (behind the
+                // camera); JSON has no infinity (serde_json writes null and cannot read it back).
+                reprojection_rmse: Some((sq / errors.len() as f64).sqrt())
+                    .filter(|e| e.is_finite())
+                    .unwrap_or(f64::MAX),
                 intensity: track.intensity,
             });
         }
@@ -967,6 +1085,7 @@ impl Solver<'_> {
             0.0
         };
         stats.window_ba_runs = self.window_ba_runs;
+        stats.box_tracks = self.box_stats;
         Reconstruction {
             camera: *camera,
             frames,

@@ -5,7 +5,7 @@
 //! (see ARCHITECTURE.md for the measurement).
 
 use kornia_image::{Image, ImageSize};
-use kornia_imgproc::features::FastDetector;
+use kornia_imgproc::features::{FastDetector, Rect, fast_detect_rect_u8};
 use kornia_imgproc::optical_flow_pyr_lk::{
     BorderMode, PyrLKParams, PyrLKPrecomputed, build_lk_precomputed,
     calc_optical_flow_pyr_lk_with_precomputed,
@@ -13,7 +13,7 @@ use kornia_imgproc::optical_flow_pyr_lk::{
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use crate::GeometryError;
+use crate::{Box2d, GeometryError};
 
 /// A borrowed 8-bit grayscale image, row-major.
 #[derive(Debug, Clone, Copy)]
@@ -74,6 +74,15 @@ pub struct TrackerConfig {
     pub max_patch_error: f32,
     /// Margin kept free of detections at the image border, pixels.
     pub border: u32,
+    /// Side of the finer detection grid inside the frame's 2D boxes, pixels (0: no extra detection in boxes).
+    /// Objects need dense points for clustering and box fitting, while the coarse grid gives a few per car.
+    pub box_cell_size: u32,
+    /// FAST threshold inside boxes (0–255): lower than [`TrackerConfig::fast_threshold`], car paint is smooth.
+    pub box_fast_threshold: f32,
+    /// Least Shi–Tomasi score (smaller eigenvalue of the mean 7 × 7 structure tensor, (grey levels / px)²) of a
+    /// corner detected inside a box: rejects FAST responses on straight edges and sensor noise, which Lucas–Kanade
+    /// cannot follow reliably.
+    pub box_min_eigenvalue: f32,
 }
 
 impl Default for TrackerConfig {
@@ -87,6 +96,9 @@ impl Default for TrackerConfig {
             max_forward_backward_px: 0.5,
             max_patch_error: 25.0,
             border: 12,
+            box_cell_size: 5,
+            box_fast_threshold: 8.0,
+            box_min_eigenvalue: 12.0,
         }
     }
 }
@@ -195,6 +207,15 @@ impl KltTracker {
     /// [`GeometryError::Invalid`] when the image size changes within a sequence; [`GeometryError::Degenerate`]
     /// when a kornia operation fails.
     pub fn push(&mut self, image: GrayImage<'_>) -> Result<(), GeometryError> {
+        self.push_with_boxes(image, &[])
+    }
+
+    /// As [`KltTracker::push`], and detects corners on the finer grid of
+    /// [`TrackerConfig::box_cell_size`] inside `boxes` (the frame's 2D object boxes).
+    ///
+    /// # Errors
+    /// As [`KltTracker::push`].
+    pub fn push_with_boxes(&mut self, image: GrayImage<'_>, boxes: &[Box2d]) -> Result<(), GeometryError> {
         let size = ImageSize {
             width: image.width as usize,
             height: image.height as usize,
@@ -215,7 +236,7 @@ impl KltTracker {
             self.track_into(&previous, &current, frame)?;
         }
         let t1 = std::time::Instant::now();
-        self.detect(&image, frame)?;
+        self.detect(&image, frame, boxes)?;
         tracing::trace!(
             "frame {frame}: tracking {:.1} ms, detection {:.1} ms, {} live tracks",
             (t1 - t0).as_secs_f64() * 1e3,
@@ -330,7 +351,7 @@ impl KltTracker {
         Ok(())
     }
 
-    fn detect(&mut self, image: &GrayImage<'_>, frame: usize) -> Result<(), GeometryError> {
+    fn detect(&mut self, image: &GrayImage<'_>, frame: usize, boxes: &[Box2d]) -> Result<(), GeometryError> {
         let cell = self.config.cell_size.max(4) as usize;
         let (w, h) = (image.width as usize, image.height as usize);
         let (cols, rows) = (w.div_ceil(cell), h.div_ceil(cell));
@@ -360,14 +381,91 @@ impl KltTracker {
             }
         }
         for ([y, x], _) in best.into_iter().flatten() {
-            self.live.push(self.tracks.len());
-            self.tracks.push(Track {
-                first_frame: frame,
-                pixels: vec![Point2::new(x as f64, y as f64)],
-                intensity: image.at(x as i64, y as i64),
-            });
+            self.start_track(image, frame, x, y);
+        }
+        if self.config.box_cell_size > 0 && !boxes.is_empty() {
+            self.detect_in_boxes(image, &u8_image, frame, boxes);
         }
         Ok(())
+    }
+
+    fn start_track(&mut self, image: &GrayImage<'_>, frame: usize, x: usize, y: usize) {
+        self.live.push(self.tracks.len());
+        self.tracks.push(Track {
+            first_frame: frame,
+            pixels: vec![Point2::new(x as f64, y as f64)],
+            intensity: image.at(x as i64, y as i64),
+        });
+    }
+
+    /// New corners inside the boxes, at most one per empty cell of the fine grid, with the lower threshold and the
+    /// Shi–Tomasi test.
+    fn detect_in_boxes(
+        &mut self,
+        image: &GrayImage<'_>,
+        u8_image: &Image<u8, 1>,
+        frame: usize,
+        boxes: &[Box2d],
+    ) {
+        let cell = self.config.box_cell_size.max(2) as usize;
+        let (w, h) = (image.width as usize, image.height as usize);
+        let (cols, rows) = (w.div_ceil(cell), h.div_ceil(cell));
+        let cell_of = |x: f64, y: f64| -> Option<usize> {
+            let (cx, cy) = ((x.max(0.0) as usize) / cell, (y.max(0.0) as usize) / cell);
+            (cx < cols && cy < rows).then_some(cy * cols + cx)
+        };
+        let mut occupied = vec![false; cols * rows];
+        for &t in &self.live {
+            if let Some(c) = self.tracks[t].pixels.last().and_then(|p| cell_of(p.x, p.y)) {
+                occupied[c] = true;
+            }
+        }
+        let border = self.config.border as f64;
+        let mut best: std::collections::HashMap<usize, ([usize; 2], f32)> = std::collections::HashMap::new();
+        for b in boxes {
+            let x0 = b.x1.max(border).floor();
+            let y0 = b.y1.max(border).floor();
+            let x1 = b.x2.min(w as f64 - border).ceil();
+            let y1 = b.y2.min(h as f64 - border).ceil();
+            if x1 - x0 < 4.0 || y1 - y0 < 4.0 {
+                continue;
+            }
+            let rect = Rect {
+                x: x0 as usize,
+                y: y0 as usize,
+                w: (x1 - x0) as usize,
+                h: (y1 - y0) as usize,
+            };
+            let corners = fast_detect_rect_u8(
+                u8_image,
+                rect,
+                self.config.box_fast_threshold,
+                9,
+                self.config.border as usize,
+            );
+            for c in corners {
+                let (x, y) = (c.xy[0] as usize, c.xy[1] as usize);
+                let Some(k) = cell_of(x as f64, y as f64) else {
+                    continue;
+                };
+                if occupied[k] {
+                    continue;
+                }
+                let score = min_eigenvalue(image, x, y);
+                if score < self.config.box_min_eigenvalue {
+                    continue;
+                }
+                let e = best.entry(k).or_insert(([x, y], score));
+                if score > e.1 {
+                    *e = ([x, y], score);
+                }
+            }
+        }
+        let mut chosen: Vec<(usize, [usize; 2])> = best.into_iter().map(|(k, (p, _))| (k, p)).collect();
+        chosen.sort_unstable();
+        for (_, [x, y]) in chosen {
+            self.start_track(image, frame, x, y);
+        }
     }
 
     /// Ends tracking and returns every track (including single-frame ones).
@@ -415,6 +513,24 @@ impl KltTracker {
     }
 }
 
+/// Smaller eigenvalue of the structure tensor (central-difference gradients) averaged over the 7 × 7 window at
+/// `(x, y)`, (grey levels / pixel)².
+fn min_eigenvalue(image: &GrayImage<'_>, x: usize, y: usize) -> f32 {
+    let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+    for dy in -3i64..=3 {
+        for dx in -3i64..=3 {
+            let (u, v) = (x as i64 + dx, y as i64 + dy);
+            let gx = 0.5 * (f32::from(image.at(u + 1, v)) - f32::from(image.at(u - 1, v)));
+            let gy = 0.5 * (f32::from(image.at(u, v + 1)) - f32::from(image.at(u, v - 1)));
+            a += gx * gx;
+            b += gx * gy;
+            c += gy * gy;
+        }
+    }
+    let (a, b, c) = (a / 49.0, b / 49.0, c / 49.0);
+    0.5 * (a + c) - (0.25 * (a - c) * (a - c) + b * b).sqrt()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -460,6 +576,53 @@ mod tests {
         errors.sort_by(f64::total_cmp);
         let median = errors[errors.len() / 2];
         assert!(median < 0.1, "median flow error {median} px");
+    }
+
+    #[test]
+    fn boxes_get_corners_on_the_fine_grid_and_the_rest_of_the_image_does_not() {
+        let (w, h) = (320, 200);
+        let a = texture(w, h, 0.0, 0.0);
+        let image = GrayImage::new(w, h, &a).unwrap();
+        let object = Box2d::new(100.0, 60.0, 200.0, 140.0);
+        let count = |tracker: &KltTracker, b: &Box2d| {
+            tracker
+                .live()
+                .filter(|(_, p)| p.x >= b.x1 && p.x <= b.x2 && p.y >= b.y1 && p.y <= b.y2)
+                .count()
+        };
+        let mut coarse = KltTracker::new(TrackerConfig::default());
+        coarse.push(image).unwrap();
+        let mut fine = KltTracker::new(TrackerConfig::default());
+        fine.push_with_boxes(image, &[object]).unwrap();
+        let (in_coarse, in_fine) = (count(&coarse, &object), count(&fine, &object));
+        // 100 × 80 px: 20 cells of 20 px, 320 of 5 px.
+        assert!(
+            in_fine >= 3 * in_coarse && in_fine >= 60,
+            "{in_fine} corners in the box with box detection, {in_coarse} without"
+        );
+        let outside = Box2d::new(220.0, 60.0, 300.0, 140.0);
+        assert_eq!(
+            count(&coarse, &outside),
+            count(&fine, &outside),
+            "detection outside the boxes changed"
+        );
+    }
+
+    #[test]
+    fn the_shi_tomasi_score_is_high_on_a_corner_and_low_on_an_edge_and_flat_paint() {
+        let (w, h) = (64u32, 64u32);
+        let mut data = vec![50u8; (w * h) as usize];
+        for y in 32..h {
+            for x in 0..w {
+                data[(y * w + x) as usize] = if x >= 32 { 200 } else { 120 };
+            }
+        }
+        let image = GrayImage::new(w, h, &data).unwrap();
+        let corner = min_eigenvalue(&image, 32, 32);
+        let edge = min_eigenvalue(&image, 10, 32);
+        let flat = min_eigenvalue(&image, 10, 10);
+        assert!(corner > 100.0, "corner {corner}");
+        assert!(edge < 1e-3 && flat < 1e-3, "edge {edge}, flat {flat}");
     }
 
     #[test]

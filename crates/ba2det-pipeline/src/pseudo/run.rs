@@ -42,6 +42,11 @@ pub enum Provenance {
     Moving,
     /// A cluster larger than any object of the class (merged objects, a wall): 2D box only.
     Rejected,
+    /// A box predicted by the GBA-Learner from incomplete evidence (written by the `gba` stage; never by
+    /// [`pseudo_label`], whose `counts` cover only the five verdicts above).
+    Learned,
+    /// The dataset's 3D ground truth (semi-supervised sequences of the `gba` stage).
+    GroundTruth,
 }
 
 /// The provenance record of one object.

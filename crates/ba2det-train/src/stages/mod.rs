@@ -42,6 +42,9 @@ pub struct Ba2detConfig {
     pub lba: LbaStageConfig,
     /// Self-retraining rounds.
     pub retrain: RetrainConfig,
+    /// What `ba2det-cli demo` generates and compares (the synthetic dataset, held-out sequences, GT
+    /// fractions); ignored by the stages.
+    pub demo: crate::demo::DemoConfig,
 }
 
 impl Ba2detConfig {

@@ -1,13 +1,48 @@
-//! The `retrain` stage: rounds of relabelling the training videos with the detector and retraining
-//! → `RUN/round-N`. (Being built in this session; see issue 9.)
+//! The `retrain` stage: rounds of relabelling the training videos with the detector and retraining it
+//! → `RUN/round-N`.
+//!
+//! ```text
+//! round r = 1..=R:
+//!   detector of round r−1 (RUN/lba/detector for r = 1)
+//!     └▶ every frame of each training video without 3D GT           relabel::detect_sequence
+//!          └▶ 3D tracking + object-centric local BA, depth cap,     lba::refine_sequence
+//!             gated onto the given 2D boxes (2D IoU)
+//!               └▶ replaces the 3D boxes of the previous labels      lba::merge_labels(Replace)
+//!                  (RUN/pseudo-lba for r = 1); GT videos copied
+//!                    └▶ RUN/round-r/labels ──▶ train_detector ──▶ RUN/round-r/detector
+//!                                                                 RUN/round-r/metrics.json (marks the round done)
+//! ```
+//!
+//! Videos whose 3D ground truth is used (semi-supervised mode, [`super::gt_sequences`]) pass through every round
+//! unchanged, so `gt_fraction` 0 and 1 take the same path; when no video is left to relabel (`gt_fraction` 1)
+//! the round's labels equal the previous ones and the previous detector is copied instead of retrained. A killed run resumes: a round with `metrics.json` is
+//! skipped, a sequence whose round labels exist is not relabelled again, and training resumes from its last
+//! checkpoint (all recomputed with `fresh`).
 
-use std::path::Path;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
+use ba2det_data::io::{read_json, write_json_atomic};
+use ba2det_data::kitti::{Sequence, TrackedObject, TrackingDataset};
+use ba2det_geom::{Reconstruction, WorldFromCamera};
+use ba2det_model::DecodeConfig;
+use ba2det_pipeline::labels::{has_label_set, read_label_set, write_label_set};
+use ba2det_pipeline::lba::{LbaConfig, MergePolicy, merge_labels, refine_sequence};
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
-use super::{Ba2detConfig, StageOptions};
-use crate::TrainError;
+use super::{Ba2detConfig, RunLayout, StageOptions, gt_sequences};
+use crate::dataset::split_sequences;
+use crate::relabel::detect_sequence;
+use crate::training::{FINAL_MODEL_DIR, LabelSource, SUMMARY_FILE, TrainOptions, train_detector};
+use crate::{Predictor, TrainError, TrainSummary, ValidationMetrics};
+
+/// The file that marks a finished round: `RUN/round-N/metrics.json`.
+pub const ROUND_METRICS_FILE: &str = "metrics.json";
+/// The labels of a round without the 74–75 m filter (only with [`RetrainConfig::write_unfiltered`]):
+/// `RUN/round-N/labels-unfiltered`.
+pub const UNFILTERED_LABELS_DIR: &str = "labels-unfiltered";
 
 /// Settings of self-retraining.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -15,35 +50,560 @@ use crate::TrainError;
 pub struct RetrainConfig {
     /// Relabel-and-retrain rounds.
     pub rounds: usize,
+    /// Decoding of the detector while relabelling (the tracker's score filter is `refine.min_score`).
+    pub decode: DecodeConfig,
+    /// Images per forward pass while relabelling.
+    pub batch_size: usize,
+    /// Tracking, local BA, gating and the depth cap of the relabelled detections (`refine.max_depth`,
+    /// `refine.drop_last_m`: 0–75 m with the last metre dropped by default).
+    pub refine: LbaConfig,
+    /// Epochs of each retraining (`None`: `detector.epochs`). Each round trains from scratch.
+    pub epochs: Option<usize>,
+    /// Also write the round's labels without the last-metre drop to `RUN/round-N/labels-unfiltered` (for the
+    /// ablation of the 74–75 m filter; costs a second tracking + local BA pass per video).
+    pub write_unfiltered: bool,
 }
 
 impl Default for RetrainConfig {
-    /// One round.
+    /// One round; the detector's default decoding (top 50, score ≥ 0.1), 4 images per pass; the refinement
+    /// defaults of [`LbaConfig`] (scores ≥ 0.5, 2D gate IoU 0.5, depth 0–75 m with 74–75 m dropped); the
+    /// detector's epochs; no unfiltered labels.
     fn default() -> Self {
-        Self { rounds: 1 }
+        Self {
+            rounds: 1,
+            decode: DecodeConfig::default(),
+            batch_size: 4,
+            refine: LbaConfig::default(),
+            epochs: None,
+            write_unfiltered: false,
+        }
     }
+}
+
+/// Label counts of a label set over some sequences.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct LabelCounts {
+    /// Label lines (DontCare excluded).
+    pub lines: usize,
+    /// Lines with a 3D box.
+    pub with_3d: usize,
+    /// Lines with a 3D box whose heading is known only modulo π.
+    pub modulo_pi: usize,
+}
+
+impl LabelCounts {
+    fn add(&mut self, labels: &[TrackedObject], modulo_pi: &BTreeSet<i64>) {
+        for l in labels
+            .iter()
+            .filter(|l| l.object.class != ba2det_data::kitti::ObjectClass::DontCare)
+        {
+            self.lines += 1;
+            if l.object.has_3d() {
+                self.with_3d += 1;
+                if modulo_pi.contains(&l.track_id) {
+                    self.modulo_pi += 1;
+                }
+            }
+        }
+    }
+}
+
+/// What one round did (`RUN/round-N/metrics.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoundMetrics {
+    /// The round (1-based).
+    pub round: usize,
+    /// The detector that relabelled.
+    pub relabelled_by: PathBuf,
+    /// Videos relabelled (no 3D GT).
+    pub relabelled: Vec<String>,
+    /// Videos passed through with their 3D GT.
+    pub ground_truth: Vec<String>,
+    /// Labels of the previous round (all training videos).
+    pub previous_labels: LabelCounts,
+    /// Labels of this round (all training videos).
+    pub labels: LabelCounts,
+    /// Detections kept after the score filter and depth cap, summed over the relabelled videos (0 for videos
+    /// whose labels were reused).
+    pub kept_detections: usize,
+    /// 3D tracks, summed over the relabelled videos.
+    pub tracks: usize,
+    /// Tracks refined by local BA.
+    pub refined_tracks: usize,
+    /// The retrained detector (its final checkpoint).
+    pub detector: PathBuf,
+    /// Its validation after each validated epoch (1-based epoch, metrics).
+    pub validation: Vec<(usize, ValidationMetrics)>,
+    /// Wall time of relabelling, seconds.
+    pub relabel_seconds: f64,
+    /// Wall time of training, seconds.
+    pub train_seconds: f64,
 }
 
 /// What the `retrain` stage reports.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-pub struct RetrainSummary {}
+pub struct RetrainSummary {
+    /// Every round, in order (rounds reused from an earlier invocation included).
+    pub rounds: Vec<RoundMetrics>,
+    /// Rounds skipped because they were already finished.
+    pub reused: usize,
+}
 
 impl std::fmt::Display for RetrainSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "stage retrain: done")
+        write!(
+            f,
+            "stage retrain: {} round(s) ({} reused)",
+            self.rounds.len(),
+            self.reused
+        )?;
+        for r in &self.rounds {
+            let last = r.validation.last().map(|(_, m)| m);
+            write!(
+                f,
+                "\n  round {}: relabelled {} video(s), {} GT; labels {} → {} with 3D ({} modulo π); {} tracks ({} \
+                 refined); relabel {:.0} s, train {:.0} s",
+                r.round,
+                r.relabelled.len(),
+                r.ground_truth.len(),
+                r.previous_labels.with_3d,
+                r.labels.with_3d,
+                r.labels.modulo_pi,
+                r.tracks,
+                r.refined_tracks,
+                r.relabel_seconds,
+                r.train_seconds
+            )?;
+            if let Some(m) = last {
+                write!(
+                    f,
+                    "; held-out LET-AP@0.5 {:.3}, 3D AP@0.5 {:.3}",
+                    m.let_ap, m.ap3d_05
+                )?;
+            }
+        }
+        Ok(())
     }
+}
+
+fn output_error(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Output(e.to_string())
+}
+
+/// The detector that relabels round `round`: round `round − 1`'s, or the `lba` stage's for round 1.
+pub fn previous_detector(layout: &RunLayout, round: usize) -> PathBuf {
+    if round <= 1 {
+        layout.lba_detector()
+    } else {
+        layout.round_detector(round - 1)
+    }
+}
+
+/// The labels round `round` starts from: round `round − 1`'s, or the `lba` stage's for round 1.
+pub fn previous_labels(layout: &RunLayout, round: usize) -> PathBuf {
+    if round <= 1 {
+        layout.lba_labels()
+    } else {
+        layout.round_labels(round - 1)
+    }
+}
+
+/// The ego poses of every frame of `sequence` (`poses[i]` for `sequence.frames[i]`): from the run's
+/// reconstruction when there is one (frames it did not register take the nearest registered frame's pose),
+/// else the dataset's poses.
+///
+/// # Errors
+/// [`TrainError::Output`] when the reconstruction cannot be read or no poses are known.
+pub fn ego_poses(layout: &RunLayout, sequence: &Sequence) -> Result<Vec<WorldFromCamera>, TrainError> {
+    let recon_path = layout
+        .reconstruction_dir(&sequence.name)
+        .join("reconstruction.json");
+    if recon_path.is_file() {
+        let recon: Reconstruction = read_json(&recon_path)?;
+        let registered: Vec<(usize, WorldFromCamera)> = (0..sequence.frames.len())
+            .filter_map(|i| recon.camera_from_world(i).map(|p| (i, p.inverse())))
+            .collect();
+        if !registered.is_empty() {
+            return Ok((0..sequence.frames.len())
+                .map(|i| {
+                    registered
+                        .iter()
+                        .min_by_key(|(j, _)| j.abs_diff(i))
+                        .map_or(registered[0].1, |(_, p)| *p)
+                })
+                .collect());
+        }
+    }
+    sequence
+        .frames
+        .iter()
+        .map(|f| sequence.pose(f.index).copied())
+        .collect::<Option<Vec<_>>>()
+        .ok_or_else(|| {
+            output_error(format!(
+                "sequence {}: no reconstruction at {} and no poses in the dataset",
+                sequence.name,
+                recon_path.display()
+            ))
+        })
+}
+
+/// Relabels one video: detect → refine (tracking, local BA, depth cap, 2D gating) → merge into `base`.
+struct Relabelled {
+    labels: Vec<TrackedObject>,
+    modulo_pi: BTreeSet<i64>,
+    kept_detections: usize,
+    tracks: usize,
+    refined_tracks: usize,
+}
+
+fn relabel_sequence(
+    sequence: &Sequence,
+    poses: &[WorldFromCamera],
+    detections: &[Vec<ba2det_data::kitti::KittiObject>],
+    base: &(Vec<TrackedObject>, BTreeSet<i64>),
+    refine: &LbaConfig,
+    progress: bool,
+) -> Result<Relabelled, TrainError> {
+    let refined = refine_sequence(sequence, poses, detections, refine, progress)
+        .map_err(|e| output_error(format!("refining sequence {}: {e}", sequence.name)))?;
+    let (labels, modulo_pi) = merge_labels(&base.0, &base.1, &refined, MergePolicy::Replace);
+    Ok(Relabelled {
+        labels,
+        modulo_pi,
+        kept_detections: refined.kept_detections,
+        tracks: refined.tracks.len(),
+        refined_tracks: refined.tracks.iter().filter(|t| t.skipped.is_none()).count(),
+    })
+}
+
+fn write_labels(
+    dir: &Path,
+    name: &str,
+    labels: &[TrackedObject],
+    modulo_pi: &BTreeSet<i64>,
+) -> Result<(), TrainError> {
+    write_label_set(dir, name, labels, modulo_pi)
+        .map_err(|e| output_error(format!("writing labels of {name} into {}: {e}", dir.display())))
+}
+
+fn read_labels(dir: &Path, name: &str) -> Result<(Vec<TrackedObject>, BTreeSet<i64>), TrainError> {
+    read_label_set(dir, name)
+        .map(|(labels, heading)| (labels, heading.modulo_pi_tracks))
+        .map_err(|e| output_error(format!("label set {} sequence {name}: {e}", dir.display())))
+}
+
+/// Whether a sequence's labels are complete in `dir` (the heading file is written after the label file).
+fn labels_done(dir: &Path, name: &str) -> bool {
+    has_label_set(dir, name) && ba2det_pipeline::labels::heading_file(dir, name).is_file()
+}
+
+/// Copies a finished detector run folder (its final checkpoint, summary, logs and curves; not the per-epoch
+/// checkpoints) from `from` to `to`.
+fn copy_detector(from: &Path, to: &Path) -> Result<(), TrainError> {
+    let io = |p: &Path, e: std::io::Error| output_error(format!("copying {}: {e}", p.display()));
+    for dir in [to.to_path_buf(), to.join(FINAL_MODEL_DIR)] {
+        std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+    }
+    let mut files: Vec<PathBuf> = ["config.toml", "train_log.csv", "validation.csv", "curves.png"]
+        .iter()
+        .map(PathBuf::from)
+        .collect();
+    for entry in std::fs::read_dir(from.join(FINAL_MODEL_DIR)).map_err(|e| io(from, e))? {
+        let name = entry.map_err(|e| io(from, e))?.file_name();
+        files.push(Path::new(FINAL_MODEL_DIR).join(name));
+    }
+    // The summary goes last: its presence marks a finished detector.
+    files.push(PathBuf::from(SUMMARY_FILE));
+    for file in files {
+        let source = from.join(&file);
+        if source.is_file() {
+            std::fs::copy(&source, to.join(&file)).map_err(|e| io(&source, e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Runs the `retrain` stage on the training sequences of `data` into `run`.
 ///
 /// # Errors
-/// Not built yet.
+/// [`TrainError::Selection`] when the `lba` stage's detector or labels are missing; dataset, label, image and
+/// training errors naming the file.
 pub fn run_retrain(
-    _run: &Path,
-    _data: &Path,
-    _config: &Ba2detConfig,
-    _device: &Device,
-    _options: &StageOptions,
+    run: &Path,
+    data: &Path,
+    config: &Ba2detConfig,
+    device: &Device,
+    options: &StageOptions,
 ) -> Result<RetrainSummary, TrainError> {
-    Err(TrainError::Selection("the retrain stage is not built yet".into()))
+    let layout = RunLayout::new(run);
+    let dataset = TrackingDataset::open(data)?;
+    let (train_names, val_names) = split_sequences(
+        &dataset.sequence_names(),
+        &config.detector.data.train_sequences,
+        &config.detector.data.val_sequences,
+    )?;
+    let gt_names = gt_sequences(&train_names, config.gt_fraction);
+    let mut detector_config = config.detector.clone();
+    if let Some(epochs) = config.retrain.epochs {
+        detector_config.epochs = epochs;
+    }
+    detector_config.data.train_sequences = train_names.clone();
+    // Naming only the training sequences would leave the validation split empty.
+    detector_config.data.val_sequences = val_names;
+    let mut unfiltered = config.retrain.refine.clone();
+    unfiltered.drop_last_m = 0.0;
+
+    let mut summary = RetrainSummary::default();
+    for round in 1..=config.retrain.rounds {
+        let round_dir = layout.round_dir(round);
+        let metrics_path = round_dir.join(ROUND_METRICS_FILE);
+        if metrics_path.is_file() && !options.fresh {
+            summary.rounds.push(read_json(&metrics_path)?);
+            summary.reused += 1;
+            continue;
+        }
+        let detector = previous_detector(&layout, round);
+        let base_dir = previous_labels(&layout, round);
+        if !detector.join(FINAL_MODEL_DIR).is_dir() {
+            return Err(TrainError::Selection(format!(
+                "round {round} needs the detector {} (run the {} first)",
+                detector.join(FINAL_MODEL_DIR).display(),
+                if round == 1 { "lba stage" } else { "previous round" }
+            )));
+        }
+        let labels_dir = layout.round_labels(round);
+        let unfiltered_dir = round_dir.join(UNFILTERED_LABELS_DIR);
+        if options.fresh && round_dir.exists() {
+            std::fs::remove_dir_all(&round_dir)
+                .map_err(|e| output_error(format!("{}: {e}", round_dir.display())))?;
+        }
+
+        let relabel_start = Instant::now();
+        let predictor = Predictor::load(&detector.join(FINAL_MODEL_DIR), device)?;
+        let mut metrics = RoundMetrics {
+            round,
+            relabelled_by: detector.join(FINAL_MODEL_DIR),
+            relabelled: Vec::new(),
+            ground_truth: Vec::new(),
+            previous_labels: LabelCounts::default(),
+            labels: LabelCounts::default(),
+            kept_detections: 0,
+            tracks: 0,
+            refined_tracks: 0,
+            detector: layout.round_detector(round).join(FINAL_MODEL_DIR),
+            validation: Vec::new(),
+            relabel_seconds: 0.0,
+            train_seconds: 0.0,
+        };
+        for name in &train_names {
+            let base = read_labels(&base_dir, name)?;
+            metrics.previous_labels.add(&base.0, &base.1);
+            let is_gt = gt_names.contains(name);
+            let done = labels_done(&labels_dir, name)
+                && (!config.retrain.write_unfiltered || is_gt || labels_done(&unfiltered_dir, name));
+            if is_gt {
+                metrics.ground_truth.push(name.clone());
+            } else {
+                metrics.relabelled.push(name.clone());
+            }
+            if !done {
+                if is_gt {
+                    write_labels(&labels_dir, name, &base.0, &base.1)?;
+                } else {
+                    let sequence = dataset.load_sequence(name)?;
+                    let poses = ego_poses(&layout, &sequence)?;
+                    if options.progress {
+                        eprintln!("retrain round {round}: relabelling sequence {name}");
+                    }
+                    let detections = detect_sequence(
+                        &predictor,
+                        &sequence,
+                        &config.retrain.decode,
+                        config.retrain.batch_size,
+                        options.progress,
+                    )?;
+                    let r = relabel_sequence(
+                        &sequence,
+                        &poses,
+                        &detections,
+                        &base,
+                        &config.retrain.refine,
+                        options.progress,
+                    )?;
+                    metrics.kept_detections += r.kept_detections;
+                    metrics.tracks += r.tracks;
+                    metrics.refined_tracks += r.refined_tracks;
+                    if config.retrain.write_unfiltered {
+                        let u = relabel_sequence(&sequence, &poses, &detections, &base, &unfiltered, false)?;
+                        write_labels(&unfiltered_dir, name, &u.labels, &u.modulo_pi)?;
+                    }
+                    write_labels(&labels_dir, name, &r.labels, &r.modulo_pi)?;
+                }
+            }
+            let (labels, modulo_pi) = read_labels(&labels_dir, name)?;
+            metrics.labels.add(&labels, &modulo_pi);
+        }
+        metrics.relabel_seconds = relabel_start.elapsed().as_secs_f64();
+
+        let train_start = Instant::now();
+        let same_training = round > 1 || config.retrain.epochs.is_none_or(|e| e == config.detector.epochs);
+        if metrics.relabelled.is_empty() && same_training {
+            // Every video uses its 3D GT: the labels are the previous round's, so retraining (same config,
+            // same seed) would reproduce the previous detector; it is copied instead.
+            let target = layout.round_detector(round);
+            copy_detector(&detector, &target)?;
+            let previous: TrainSummary = read_json(&detector.join(SUMMARY_FILE))?;
+            metrics.validation = previous.validation;
+            metrics.detector = target.join(FINAL_MODEL_DIR);
+            write_json_atomic(&metrics_path, &metrics)?;
+            summary.rounds.push(metrics);
+            continue;
+        }
+        let train_options = TrainOptions {
+            resume: !options.fresh,
+            skip_bad: options.skip_bad,
+            progress: options.progress,
+        };
+        let trained = train_detector(
+            &layout.round_detector(round),
+            data,
+            &LabelSource::LabelSet(labels_dir.clone()),
+            &detector_config,
+            device,
+            &train_options,
+        )?;
+        metrics.train_seconds = train_start.elapsed().as_secs_f64();
+        metrics.detector = trained.checkpoint;
+        metrics.validation = trained.validation;
+        write_json_atomic(&metrics_path, &metrics)?;
+        summary.rounds.push(metrics);
+    }
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_one_starts_from_the_lba_stage_and_later_rounds_from_the_previous_round() {
+        let layout = RunLayout::new("/r");
+        assert_eq!(previous_detector(&layout, 1), PathBuf::from("/r/lba/detector"));
+        assert_eq!(previous_labels(&layout, 1), PathBuf::from("/r/pseudo-lba"));
+        assert_eq!(
+            previous_detector(&layout, 3),
+            PathBuf::from("/r/round-2/detector")
+        );
+        assert_eq!(previous_labels(&layout, 2), PathBuf::from("/r/round-1/labels"));
+    }
+
+    #[test]
+    fn the_default_config_caps_depth_at_75_m_dropping_the_last_metre() {
+        let c = RetrainConfig::default();
+        assert!(c.refine.depth_kept(73.9) && !c.refine.depth_kept(74.5) && !c.refine.depth_kept(75.5));
+        assert!(!c.refine.depth_kept(-0.1));
+        let back: RetrainConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    /// A tiny dataset (3 sequences: 2 train, 1 held out), a 1-step detector in `RUN/lba/detector` and the
+    /// training GT as `RUN/pseudo-lba`.
+    fn tiny_run(dir: &Path) -> (PathBuf, PathBuf, Ba2detConfig) {
+        let data = dir.join("data");
+        let synth = ba2det_data::synth::SynthConfig {
+            sequences: 3,
+            frames: 3,
+            scale: 0.25,
+            ..ba2det_data::synth::SynthConfig::default()
+        };
+        ba2det_data::synth::generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        let mut config = Ba2detConfig::default();
+        config.detector.model = ba2det_model::DetectorConfig {
+            input_width: 128,
+            input_height: 64,
+            neck_channels: 16,
+            head_channels: 16,
+            ..ba2det_model::DetectorConfig::default()
+        };
+        config.detector.epochs = 1;
+        config.detector.max_steps = Some(1);
+        config.detector.data.batch_size = 2;
+        let run = dir.join("run");
+        let layout = RunLayout::new(&run);
+        train_detector(
+            &layout.lba_detector(),
+            &data,
+            &LabelSource::GroundTruth,
+            &config.detector,
+            &Device::default(),
+            &TrainOptions::default(),
+        )
+        .unwrap();
+        let dataset = TrackingDataset::open(&data).unwrap();
+        for name in ["0000", "0001"] {
+            let sequence = dataset.load_sequence(name).unwrap();
+            write_labels(&layout.lba_labels(), name, &sequence.labels, &BTreeSet::new()).unwrap();
+        }
+        (run, data, config)
+    }
+
+    #[test]
+    fn all_gt_copies_labels_and_detector_and_no_gt_relabels_through_the_same_rounds() {
+        let dir = tempfile::tempdir().unwrap();
+        let (run, data, mut config) = tiny_run(dir.path());
+        let layout = RunLayout::new(&run);
+        let device = Device::default();
+        config.gt_fraction = 1.0;
+        let s = run_retrain(&run, &data, &config, &device, &StageOptions::default()).unwrap();
+        let r = &s.rounds[0];
+        assert_eq!((r.relabelled.len(), r.ground_truth.len()), (0, 2), "{r:?}");
+        assert_eq!(r.labels, r.previous_labels, "GT labels pass through unchanged");
+        assert!(layout.round_detector(1).join("model/model.safetensors").is_file());
+        // A finished round is reused.
+        let again = run_retrain(&run, &data, &config, &device, &StageOptions::default()).unwrap();
+        assert_eq!(again.reused, 1);
+        assert_eq!(again.rounds, s.rounds);
+
+        // No GT: the same rounds relabel both videos and train.
+        config.gt_fraction = 0.0;
+        let fresh = StageOptions {
+            fresh: true,
+            ..StageOptions::default()
+        };
+        let s = run_retrain(&run, &data, &config, &device, &fresh).unwrap();
+        let r = &s.rounds[0];
+        assert_eq!((r.relabelled.len(), r.ground_truth.len()), (2, 0), "{r:?}");
+        assert_eq!(
+            r.labels.lines, r.previous_labels.lines,
+            "every given 2D box keeps its line"
+        );
+        for name in ["0000", "0001"] {
+            assert!(labels_done(&layout.round_labels(1), name), "{name}");
+        }
+        assert!(layout.round_dir(1).join(ROUND_METRICS_FILE).is_file());
+    }
+
+    #[test]
+    fn a_missing_lba_detector_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        let synth = ba2det_data::synth::SynthConfig {
+            sequences: 2,
+            frames: 2,
+            scale: 0.2,
+            ..ba2det_data::synth::SynthConfig::default()
+        };
+        ba2det_data::synth::generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        let run = dir.path().join("run");
+        let err = run_retrain(
+            &run,
+            &data,
+            &Ba2detConfig::default(),
+            &Device::default(),
+            &StageOptions::default(),
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("lba/detector/model"), "{err}");
+    }
 }

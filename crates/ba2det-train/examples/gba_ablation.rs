@@ -1,0 +1,242 @@
+//! The GBA-Learner ablation: pseudo-label recall and precision of static cars within 50 m at BEV IoU 0.5,
+//! box fit only vs box fit + G_θ, on synthetic seeds the stage was not tuned on.
+//!
+//! ```text
+//! cargo run --release -p ba2det-train --example gba_ablation -- [--frames=N] [--sequences=S] [seeds…]
+//! ```
+//! Two measurements per seed:
+//! 1. **rendered** (end to end): `ba2det_data::synth` renders S sequences, the `gba` stage reconstructs them
+//!    (dataset poses held fixed), clusters, fits, trains G_θ on their complete objects and completes the rest;
+//!    `RUN/pseudo-boxfit` and `RUN/pseudo` are scored against the hidden labels with
+//!    `ba2det_eval::pseudo_label_quality` (label lines, static cars, depth ≤ 50 m). Also "all fitted" (every
+//!    incomplete fit written with the class prior) for reference.
+//! 2. **reconstruction-level**: the synthetic reconstructions of `ba2det_geom::cluster::synthetic` (dense
+//!    points from ground truth, no rendering or SfM), G_θ trained on S scenes of the seed and applied to a
+//!    held-out one; objects scored against the hidden static cars within 50 m of the trajectory.
+//!
+//! Writes under `/tmp/ba2det-gba-ablation/SEED/`.
+
+use std::path::{Path, PathBuf};
+
+use ba2det_data::kitti::{KittiObject, TrackedObject, TrackingDataset};
+use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
+use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene};
+use ba2det_geom::iou::bev_iou;
+use ba2det_geom::{Box3d, Reconstruction};
+use ba2det_pipeline::labels::read_label_set;
+use ba2det_pipeline::pseudo::{IncompletePolicy, PseudoConfig, frame_labels, pseudo_label};
+use ba2det_train::stages::gba::{
+    GbaConfig, LabelledSequence, complete_objects, complete_sequence, learner::train_learner,
+};
+use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
+
+type Error = Box<dyn std::error::Error>;
+
+fn quality(
+    data: &Path,
+    names: &[String],
+    labels: &dyn Fn(&str) -> Result<Vec<TrackedObject>, Error>,
+) -> Result<(f64, f64, usize, usize), Error> {
+    let dataset = TrackingDataset::open(data)?;
+    let mut gt: Frames<GtObject> = Frames::new();
+    let mut pred: Frames<KittiObject> = Frames::new();
+    for name in names {
+        let sequence = dataset.load_sequence(name)?;
+        let meta = sequence.meta.clone().unwrap_or_default();
+        for l in &sequence.labels {
+            gt.entry(FrameKey::new(name, l.frame))
+                .or_default()
+                .push(GtObject {
+                    object: l.object.clone(),
+                    track_id: Some(l.track_id),
+                    moving: meta.is_moving(l.track_id),
+                });
+        }
+        for l in labels(name)? {
+            pred.entry(FrameKey::new(name, l.frame))
+                .or_default()
+                .push(l.object);
+        }
+    }
+    let eval = PseudoLabelConfig {
+        bev_iou_thresholds: vec![0.5],
+        error_match_iou: 0.5,
+        max_distance: Some(50.0),
+        motion: MotionFilter::Static,
+        ..PseudoLabelConfig::default()
+    };
+    let q = pseudo_label_quality(&gt, &pred, &eval, |_| true);
+    Ok((q.recall[0].recall, q.recall[0].precision, q.num_labels, q.num_gt))
+}
+
+fn rendered(seed: u64, frames: usize, sequences: usize) -> Result<(), Error> {
+    let dir = PathBuf::from(format!("/tmp/ba2det-gba-ablation/{seed}"));
+    let data = dir.join("data");
+    let run = dir.join("run");
+    let start = std::time::Instant::now();
+    generate_dataset(
+        &SynthConfig {
+            seed,
+            sequences,
+            frames,
+            ..SynthConfig::default()
+        },
+        &data,
+        &mut |_| {},
+    )?;
+    let render_s = start.elapsed().as_secs_f64();
+    let names = TrackingDataset::open(&data)?.sequence_names();
+    let mut config = Ba2detConfig::default();
+    config.detector.data.train_sequences = names.clone();
+    let options = StageOptions {
+        fresh: true,
+        ..StageOptions::default()
+    };
+    let summary = run_gba(&run, &data, &config, &ba2det_train::default_device(), &options)?;
+    println!("seed {seed} (rendered, {sequences} × {frames} frames, render {render_s:.0} s):");
+    for line in summary.to_string().lines() {
+        println!("  | {line}");
+    }
+    let layout = RunLayout::new(&run);
+    let from_set = |set: PathBuf| {
+        move |name: &str| -> Result<Vec<TrackedObject>, Error> { Ok(read_label_set(&set, name)?.0) }
+    };
+    let boxfit = quality(&data, &names, &from_set(layout.boxfit_labels()))?;
+    let learned = quality(&data, &names, &from_set(layout.gba_labels()))?;
+    let fitted_config = PseudoConfig {
+        incomplete: IncompletePolicy::FittedBox,
+        ..config.pseudo.clone()
+    };
+    let dataset = TrackingDataset::open(&data)?;
+    let all_fitted = quality(
+        &data,
+        &names,
+        &|name: &str| -> Result<Vec<TrackedObject>, Error> {
+            let recon_path = layout.reconstruction_dir(name).join("reconstruction.json");
+            if !recon_path.is_file() {
+                return Ok(Vec::new());
+            }
+            let recon: Reconstruction = ba2det_data::io::read_json(&recon_path)?;
+            let frames = frame_labels(&dataset.load_sequence(name)?);
+            Ok(pseudo_label(name, &recon, &frames, &fitted_config)?.labels)
+        },
+    )?;
+    for (what, (recall, precision, n, gt)) in [
+        ("box fit only (complete)", boxfit),
+        ("box fit + G_θ", learned),
+        ("all fitted (prior-completed)", all_fitted),
+    ] {
+        println!(
+            "  {what:<30} recall {recall:.3}  precision {precision:.3}  ({n} 3D lines vs {gt} static GT lines ≤ 50 m)"
+        );
+    }
+    Ok(())
+}
+
+/// Object-level recall / precision of world boxes against a synthetic scene's static cars within 50 m.
+fn score(scene: &SyntheticScene, boxes: &[Box3d]) -> (f64, f64, usize, usize) {
+    let near = |b: &Box3d| scene.distance_to_trajectory(&b.bottom_center) <= 50.0;
+    let truth: Vec<Box3d> = scene
+        .objects
+        .iter()
+        .filter(|o| !o.moving)
+        .map(|o| o.boxes_in_world[0])
+        .filter(near)
+        .collect();
+    let boxes: Vec<&Box3d> = boxes.iter().filter(|b| near(b)).collect();
+    let recalled = truth
+        .iter()
+        .filter(|t| boxes.iter().any(|b| bev_iou(b, t) >= 0.5))
+        .count();
+    let right = boxes
+        .iter()
+        .filter(|b| truth.iter().any(|t| bev_iou(b, t) >= 0.5))
+        .count();
+    (
+        recalled as f64 / truth.len().max(1) as f64,
+        right as f64 / boxes.len().max(1) as f64,
+        boxes.len(),
+        truth.len(),
+    )
+}
+
+fn reconstruction_level(seed: u64, sequences: usize) -> Result<(), Error> {
+    let pseudo = PseudoConfig::default();
+    let config = GbaConfig::default();
+    let scene = |s: u64| -> Result<(SyntheticScene, LabelledSequence), Error> {
+        let scene = SyntheticScene::generate(&SceneConfig {
+            seed: s,
+            ..SceneConfig::default()
+        })?;
+        let seq = LabelledSequence::from_boxes(
+            &format!("{s}"),
+            scene.reconstruction.clone(),
+            &scene.boxes_per_frame,
+            &pseudo,
+        )?;
+        Ok((scene, seq))
+    };
+    let train: Vec<LabelledSequence> = (0..sequences as u64)
+        .map(|k| scene(seed * 100 + k).map(|(_, s)| s))
+        .collect::<Result<_, _>>()?;
+    let objects = complete_objects(&train, &config.class);
+    let prior = pseudo.boxfit.priors[&config.class];
+    let device = ba2det_train::default_device();
+    let (model, model_config, report) =
+        train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false)?;
+    let (truth, held_out) = scene(seed * 100 + 99)?;
+    let (learned, asked) =
+        complete_sequence(&held_out, &model, &model_config, &config, &pseudo.boxfit, &device)?;
+    let records = &held_out.result.provenance.objects;
+    let complete: Vec<Box3d> = records
+        .iter()
+        .filter(|r| r.provenance == ba2det_pipeline::pseudo::Provenance::Complete)
+        .filter_map(|r| r.box_in_world)
+        .collect();
+    let mut with_learned = complete.clone();
+    with_learned.extend(learned.iter().flatten().map(|l| l.box_in_world));
+    let all_fitted: Vec<Box3d> = records.iter().filter_map(|r| r.box_in_world).collect();
+    println!(
+        "seed {seed} (reconstruction-level): G_θ trained on {} complete objects of {sequences} scenes in {:.0} s \
+         (loss {:.3} → {:.3}); held-out scene: {} asked, {} confident",
+        objects.len(),
+        report.seconds,
+        report.first_epoch_loss[0],
+        report.last_epoch_loss[0],
+        asked,
+        learned.iter().flatten().count()
+    );
+    for (what, boxes) in [
+        ("box fit only (complete)", &complete),
+        ("box fit + G_θ", &with_learned),
+        ("all fitted (prior-completed)", &all_fitted),
+    ] {
+        let (recall, precision, n, gt) = score(&truth, boxes);
+        println!(
+            "  {what:<30} recall {recall:.3}  precision {precision:.3}  ({n} boxes vs {gt} static cars ≤ 50 m)"
+        );
+    }
+    Ok(())
+}
+
+fn main() -> Result<(), Error> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let flag = |name: &str, default: usize| {
+        args.iter()
+            .find_map(|a| a.strip_prefix(name))
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(default)
+    };
+    let frames = flag("--frames=", 40);
+    let sequences = flag("--sequences=", 3);
+    let mut seeds: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    if seeds.is_empty() {
+        seeds = vec![401, 402];
+    }
+    for &seed in &seeds {
+        reconstruction_level(seed, sequences)?;
+        rendered(seed, frames, sequences)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,522 @@
+//! The one-command demo (`ba2det-cli demo`): generate the embedded synthetic dataset, run gba → lba → retrain
+//! for each fraction of 3D ground truth, score every detector on held-out sequences and every stage's pseudo
+//! labels against the hidden ground truth, and write the report.
+//!
+//! ```text
+//! OUT/data/                      the synthetic dataset (KITTI tracking layout; reused when synth.json matches)
+//! OUT/config.toml                the resolved Ba2detConfig (training / held-out split filled in)
+//! OUT/gt-000/, gt-010/, gt-100/  one run folder per GT fraction (RunLayout); the reconstructions of the first
+//!                                run are copied into the later ones (they do not depend on the fraction)
+//! OUT/overlay-gt-NNN.png         a held-out frame: GT 2D boxes (green), the run's final detector (magenta), BEV
+//! OUT/report.md, OUT/metrics.json
+//! ```
+//!
+//! A stage that fails (or is not built) is reported as missing with its error, and the stages after it in the
+//! same run are skipped; nothing is filled in for it. A killed demo resumes: the dataset is reused when its
+//! config matches, and every stage reuses the artefacts already in its run folder.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use ba2det_data::io::{read_json, write_atomic, write_json_atomic, write_png_atomic};
+use ba2det_data::kitti::TrackingDataset;
+use ba2det_data::synth::{SynthConfig, generate_dataset};
+use burn::prelude::Device;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+
+use crate::TrainError;
+use crate::report::{
+    DemoReport, DetectorRow, LabelRow, LabelScoring, StepTiming, evaluate_detector, label_set_quality,
+    overlay_picture, read_ground_truth,
+};
+use crate::stages::retrain::UNFILTERED_LABELS_DIR;
+use crate::stages::{Ba2detConfig, RunLayout, StageOptions, gt_sequences, run_gba, run_lba, run_retrain};
+use crate::training::FINAL_MODEL_DIR;
+
+/// What the demo generates and compares (the `[demo]` section of `configs/ba2det_*.toml`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DemoConfig {
+    /// The synthetic dataset: `synth.sequences` ordinary sequences, the last `held_out_sequences` of them held
+    /// out.
+    pub synth: SynthConfig,
+    /// Sequences held out for evaluating the detectors (never pseudo-labelled, never trained on).
+    pub held_out_sequences: usize,
+    /// Fractions of the training videos with 3D ground truth, one run each.
+    pub gt_fractions: Vec<f64>,
+    /// Cars within this distance are scored, metres.
+    pub max_distance: f64,
+    /// The pseudo-label ablation also counts labels up to this distance, metres (where the 74–75 m filter acts).
+    pub far_distance: f64,
+    /// Score every n-th held-out frame.
+    pub eval_frame_step: usize,
+}
+
+impl Default for DemoConfig {
+    /// Eight 40-frame sequences at 0.35 scale (435×131), the last two held out; runs at 0 %, 10 % and 100 % 3D
+    /// GT; cars within 50 m; labels counted to 80 m; every held-out frame.
+    fn default() -> Self {
+        Self {
+            synth: SynthConfig {
+                sequences: 8,
+                frames: 40,
+                scale: 0.35,
+                ..SynthConfig::default()
+            },
+            held_out_sequences: 2,
+            gt_fractions: vec![0.0, 0.1, 1.0],
+            max_distance: 50.0,
+            far_distance: 80.0,
+            eval_frame_step: 1,
+        }
+    }
+}
+
+impl DemoConfig {
+    /// Checks the values.
+    ///
+    /// # Errors
+    /// A message naming the bad field and value.
+    pub fn validate(&self) -> Result<(), String> {
+        self.synth.validate().map_err(|e| e.to_string())?;
+        if self.held_out_sequences == 0 || self.held_out_sequences >= self.synth.total_sequences() {
+            return Err(format!(
+                "demo.held_out_sequences must be in 1..{} (synth.sequences), got {}",
+                self.synth.total_sequences(),
+                self.held_out_sequences
+            ));
+        }
+        if self.gt_fractions.is_empty() || self.gt_fractions.iter().any(|f| !(0.0..=1.0).contains(f)) {
+            return Err(format!(
+                "demo.gt_fractions must be a non-empty list of values in [0, 1], got {:?}",
+                self.gt_fractions
+            ));
+        }
+        if self.eval_frame_step == 0 || !(self.max_distance > 0.0 && self.far_distance >= self.max_distance) {
+            return Err(format!(
+                "demo.eval_frame_step must be positive and 0 < max_distance <= far_distance, got {}, {}, {}",
+                self.eval_frame_step, self.max_distance, self.far_distance
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The run folder name of a GT fraction: `gt-000`, `gt-010`, `gt-100`.
+pub fn run_name(gt_fraction: f64) -> String {
+    format!("gt-{:03}", (100.0 * gt_fraction).round() as i64)
+}
+
+fn output_error(e: impl std::fmt::Display) -> TrainError {
+    TrainError::Output(e.to_string())
+}
+
+fn bar(options: &StageOptions, len: u64, what: &str) -> ProgressBar {
+    let bar = if options.progress {
+        ProgressBar::new(len)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} {what} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// Copies the folder `from` into `to` (files that exist in `to` are kept).
+fn copy_tree(from: &Path, to: &Path) -> Result<(), TrainError> {
+    let io = |p: &Path, e: std::io::Error| output_error(format!("copying {}: {e}", p.display()));
+    std::fs::create_dir_all(to).map_err(|e| io(to, e))?;
+    for entry in std::fs::read_dir(from).map_err(|e| io(from, e))? {
+        let path = entry.map_err(|e| io(from, e))?.path();
+        let target = to.join(path.file_name().unwrap_or_default());
+        if path.is_dir() {
+            copy_tree(&path, &target)?;
+        } else if !target.exists() {
+            std::fs::copy(&path, &target).map_err(|e| io(&path, e))?;
+        }
+    }
+    Ok(())
+}
+
+/// Generates the dataset unless `data` already holds the one `synth` describes.
+fn prepare_dataset(data: &Path, synth: &SynthConfig, options: &StageOptions) -> Result<bool, TrainError> {
+    let existing: Option<SynthConfig> = read_json(&data.join("synth.json")).ok();
+    if !options.fresh && existing.as_ref() == Some(synth) && data.join("label_02").is_dir() {
+        return Ok(false);
+    }
+    let progress = bar(
+        options,
+        (synth.total_sequences() * synth.frames) as u64,
+        "synthetic dataset",
+    );
+    generate_dataset(synth, data, &mut |p| progress.set_position(p.frames_done as u64))
+        .map_err(|e| output_error(format!("generating the dataset in {}: {e}", data.display())))?;
+    progress.finish_and_clear();
+    Ok(true)
+}
+
+/// The outcome of one stage of one run.
+#[derive(Debug, Clone)]
+enum Outcome {
+    Done,
+    Failed(String),
+    Skipped(String),
+}
+
+impl Outcome {
+    fn text(&self) -> String {
+        match self {
+            Self::Done => "done".into(),
+            Self::Failed(e) => format!("failed: {e}"),
+            Self::Skipped(e) => format!("skipped: {e}"),
+        }
+    }
+
+    fn missing(&self) -> Option<String> {
+        match self {
+            Self::Done => None,
+            Self::Failed(e) | Self::Skipped(e) => Some(e.clone()),
+        }
+    }
+}
+
+/// Runs the demo into `out` with `config` (its `demo` section says what to generate and compare); `command`
+/// is recorded in the report.
+///
+/// # Errors
+/// [`TrainError::Config`] for an invalid demo section; dataset, picture and report write errors. Errors of a
+/// stage do not stop the demo: they are reported as missing rows.
+pub fn run_demo(
+    out: &Path,
+    config: &Ba2detConfig,
+    command: &str,
+    device: &Device,
+    options: &StageOptions,
+) -> Result<DemoReport, TrainError> {
+    let start = Instant::now();
+    let demo = &config.demo;
+    let config_error = |reason: String| TrainError::Config {
+        path: out.join("config.toml"),
+        reason,
+    };
+    demo.validate().map_err(config_error)?;
+    config.validate().map_err(config_error)?;
+    std::fs::create_dir_all(out).map_err(|e| output_error(format!("{}: {e}", out.display())))?;
+    let mut report = DemoReport {
+        command: command.to_string(),
+        max_distance: demo.max_distance,
+        ..DemoReport::default()
+    };
+
+    // The dataset and the split.
+    let data = out.join("data");
+    let t = Instant::now();
+    let generated = prepare_dataset(&data, &demo.synth, options)?;
+    report.timings.push(StepTiming {
+        run: "data".into(),
+        step: "synthetic dataset".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        outcome: if generated { "done" } else { "reused" }.into(),
+    });
+    let names = TrackingDataset::open(&data)?.sequence_names();
+    let split = names.len().saturating_sub(demo.held_out_sequences);
+    let (train, held_out) = (names[..split].to_vec(), names[split..].to_vec());
+    let s = &demo.synth;
+    report.dataset = format!(
+        "synthetic (seed {}), {} training + {} held-out sequences of {} frames at {}×{} px",
+        s.seed,
+        train.len(),
+        held_out.len(),
+        s.frames,
+        (ba2det_data::synth::KITTI_WIDTH as f64 * s.scale).round(),
+        (ba2det_data::synth::KITTI_HEIGHT as f64 * s.scale).round()
+    );
+    report.held_out = held_out.clone();
+    let mut base = config.clone();
+    base.detector.data.train_sequences = train.clone();
+    base.detector.data.val_sequences = held_out.clone();
+    let toml = base.to_toml().map_err(output_error)?;
+    write_atomic(&out.join("config.toml"), toml.as_bytes()).map_err(output_error)?;
+
+    // The runs.
+    let mut runs: Vec<(f64, PathBuf, [Outcome; 3])> = Vec::new();
+    for &fraction in &demo.gt_fractions {
+        let run = out.join(run_name(fraction));
+        let mut c = base.clone();
+        c.gt_fraction = fraction;
+        if let Some((_, first, _)) = runs.first() {
+            let recon = first.join("reconstruction");
+            if recon.is_dir() {
+                copy_tree(&recon, &run.join("reconstruction"))?;
+            }
+        }
+        let name = run_name(fraction);
+        let mut outcomes = [
+            Outcome::Skipped("not run".into()),
+            Outcome::Skipped("not run".into()),
+            Outcome::Skipped("not run".into()),
+        ];
+        type StageFn<'a> = Box<dyn Fn() -> Result<String, TrainError> + 'a>;
+        let stages: [(&str, StageFn); 3] = [
+            (
+                "gba",
+                Box::new(|| run_gba(&run, &data, &c, device, options).map(|s| s.to_string())),
+            ),
+            (
+                "lba",
+                Box::new(|| run_lba(&run, &data, &c, device, options).map(|s| s.to_string())),
+            ),
+            (
+                "retrain",
+                Box::new(|| run_retrain(&run, &data, &c, device, options).map(|s| s.to_string())),
+            ),
+        ];
+        for (i, (stage, call)) in stages.iter().enumerate() {
+            let t = Instant::now();
+            let previous_failed = i > 0 && !matches!(outcomes[i - 1], Outcome::Done);
+            outcomes[i] = if previous_failed {
+                Outcome::Skipped(format!(
+                    "needs the {} stage: {}",
+                    stages[i - 1].0,
+                    outcomes[i - 1].missing().unwrap_or_default()
+                ))
+            } else {
+                if options.progress {
+                    eprintln!("demo {name}: stage {stage}");
+                }
+                match call() {
+                    Ok(summary) => {
+                        if options.progress {
+                            eprintln!("{summary}");
+                        }
+                        Outcome::Done
+                    }
+                    Err(e) => {
+                        tracing::warn!("demo {name}: stage {stage} failed: {e}");
+                        Outcome::Failed(e.to_string())
+                    }
+                }
+            };
+            report.timings.push(StepTiming {
+                run: name.clone(),
+                step: stage.to_string(),
+                seconds: t.elapsed().as_secs_f64(),
+                outcome: outcomes[i].text(),
+            });
+        }
+        drop(stages);
+        runs.push((fraction, run, outcomes));
+    }
+
+    // Every detector on the held-out sequences.
+    let rounds = config.retrain.rounds;
+    let progress = bar(options, (runs.len() * (rounds + 1)) as u64, "held-out evaluation");
+    for (fraction, run, outcomes) in &runs {
+        let layout = RunLayout::new(run);
+        let gt_count = gt_sequences(&train, *fraction).len();
+        let mut detectors = vec![("lba".to_string(), layout.lba_detector(), &outcomes[1])];
+        for r in 1..=rounds {
+            detectors.push((format!("round {r}"), layout.round_detector(r), &outcomes[2]));
+        }
+        let mut final_eval = None;
+        for (label, dir, outcome) in detectors {
+            let t = Instant::now();
+            let weights = dir.join(FINAL_MODEL_DIR);
+            let relative = weights
+                .strip_prefix(out)
+                .unwrap_or(&weights)
+                .display()
+                .to_string();
+            let mut row = DetectorRow {
+                gt_fraction: *fraction,
+                gt_sequences: (gt_count, train.len()),
+                detector: label.clone(),
+                checkpoint: relative,
+                metrics: None,
+                missing: None,
+            };
+            if weights.join(ba2det_model::checkpoint::CONFIG_FILE).is_file() {
+                match evaluate_detector(
+                    &weights,
+                    &data,
+                    &held_out,
+                    demo.eval_frame_step,
+                    &config.detector.validation.decode,
+                    demo.max_distance,
+                    device,
+                ) {
+                    Ok(e) => {
+                        row.metrics = Some(e.metrics.clone());
+                        final_eval = Some((label.clone(), e));
+                    }
+                    Err(e) => row.missing = Some(format!("evaluation failed: {e}")),
+                }
+            } else {
+                row.missing = Some(
+                    outcome
+                        .missing()
+                        .unwrap_or_else(|| format!("no checkpoint at {}", weights.display())),
+                );
+            }
+            report.timings.push(StepTiming {
+                run: run_name(*fraction),
+                step: format!("evaluate {label}"),
+                seconds: t.elapsed().as_secs_f64(),
+                outcome: if row.metrics.is_some() { "done" } else { "missing" }.into(),
+            });
+            report.detectors.push(row);
+            progress.inc(1);
+        }
+        // The overlay of the run's final detector on the middle frame of the first held-out sequence.
+        if let Some((label, e)) = final_eval {
+            let first: Vec<usize> = (0..e.items.len())
+                .filter(|&i| e.items[i].sequence == held_out[0])
+                .collect();
+            if let Some(&i) = first.get(first.len() / 2) {
+                let title = format!(
+                    "{} % 3D GT, {label}: GT 2D boxes green, predictions magenta ({} {})",
+                    (100.0 * fraction).round(),
+                    e.items[i].sequence,
+                    e.items[i].frame
+                );
+                let picture = overlay_picture(&e.items[i], &e.predictions[i], &title)?;
+                let file = format!("overlay-{}.png", run_name(*fraction));
+                write_png_atomic(&out.join(&file), &picture)?;
+                report.pictures.push((
+                    file,
+                    format!(
+                        "Held-out frame, detector trained with {} % 3D GT ({label}); right: bird's-eye view, 10 m grid",
+                        (100.0 * fraction).round()
+                    ),
+                ));
+            }
+            let curves = run.join(match label.strip_prefix("round ") {
+                Some(r) => format!("round-{r}/detector/curves.png"),
+                None => "lba/detector/curves.png".into(),
+            });
+            if curves.is_file() {
+                report.pictures.push((
+                    curves.strip_prefix(out).unwrap_or(&curves).display().to_string(),
+                    format!(
+                        "Training curves of the {} % GT run's final detector ({label})",
+                        (100.0 * fraction).round()
+                    ),
+                ));
+            }
+        }
+    }
+    progress.finish_and_clear();
+
+    // The pseudo-label ablation on the run with the least ground truth.
+    if let Some((fraction, run, outcomes)) = runs.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+        let t = Instant::now();
+        let layout = RunLayout::new(run);
+        let gt_names = gt_sequences(&train, *fraction);
+        let pseudo: Vec<String> = train.iter().filter(|n| !gt_names.contains(n)).cloned().collect();
+        report.ablation_run = run_name(*fraction);
+        let mut sets = vec![
+            (
+                "box fit (DoubleClustering)".to_string(),
+                layout.boxfit_labels(),
+                &outcomes[0],
+            ),
+            ("+ G_θ (gba stage)".to_string(), layout.gba_labels(), &outcomes[0]),
+            (
+                "+ tracking & local BA (lba stage)".to_string(),
+                layout.lba_labels(),
+                &outcomes[1],
+            ),
+        ];
+        for r in 1..=rounds {
+            sets.push((
+                format!("+ retrain round {r}, 74–75 m filter"),
+                layout.round_labels(r),
+                &outcomes[2],
+            ));
+            if config.retrain.write_unfiltered {
+                sets.push((
+                    format!("+ retrain round {r}, no 74–75 m filter"),
+                    layout.round_dir(r).join(UNFILTERED_LABELS_DIR),
+                    &outcomes[2],
+                ));
+            }
+        }
+        let scoring = LabelScoring {
+            max_distance: demo.max_distance,
+            far_distance: demo.far_distance,
+        };
+        let gt = if pseudo.is_empty() {
+            None
+        } else {
+            Some(read_ground_truth(&data, &pseudo)?)
+        };
+        for (stage, dir, outcome) in sets {
+            let relative = dir.strip_prefix(out).unwrap_or(&dir).display().to_string();
+            let mut row = LabelRow {
+                stage,
+                labels: relative,
+                quality: None,
+                missing: None,
+            };
+            match &gt {
+                None => row.missing = Some("every training video uses its 3D GT".into()),
+                Some(_) if !dir.join("label_02").is_dir() => {
+                    row.missing = Some(
+                        outcome
+                            .missing()
+                            .unwrap_or_else(|| format!("no labels at {}", dir.display())),
+                    )
+                }
+                Some(gt) => match label_set_quality(gt, &dir, &pseudo, &scoring) {
+                    Ok(q) => row.quality = Some(q),
+                    Err(e) => row.missing = Some(e.to_string()),
+                },
+            }
+            report.labels.push(row);
+        }
+        report.timings.push(StepTiming {
+            run: run_name(*fraction),
+            step: "pseudo-label ablation".into(),
+            seconds: t.elapsed().as_secs_f64(),
+            outcome: "done".into(),
+        });
+    }
+
+    report.total_seconds = start.elapsed().as_secs_f64();
+    write_json_atomic(&out.join("metrics.json"), &report)?;
+    write_atomic(&out.join("report.md"), report.to_markdown().as_bytes()).map_err(output_error)?;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_folders_are_named_by_percent() {
+        assert_eq!(run_name(0.0), "gt-000");
+        assert_eq!(run_name(0.1), "gt-010");
+        assert_eq!(run_name(1.0), "gt-100");
+    }
+
+    #[test]
+    fn the_default_demo_config_is_valid_and_bad_values_are_named() {
+        DemoConfig::default().validate().unwrap();
+        let c = DemoConfig {
+            held_out_sequences: 8,
+            ..DemoConfig::default()
+        };
+        let err = c.validate().unwrap_err();
+        assert!(err.contains("held_out_sequences") && err.contains('8'), "{err}");
+        let c = DemoConfig {
+            gt_fractions: vec![0.0, 1.5],
+            ..DemoConfig::default()
+        };
+        assert!(c.validate().unwrap_err().contains("1.5"));
+    }
+}

@@ -1,0 +1,241 @@
+//! Tests of the gba stage: the learner on synthetic reconstructions, and the stage end to end on a tiny
+//! rendered dataset.
+
+use ba2det_data::kitti::TrackedObject;
+use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene};
+use ba2det_geom::iou::bev_iou;
+use ba2det_pipeline::pseudo::PseudoConfig;
+
+use super::*;
+
+/// A synthetic reconstruction (ground truth known) pseudo-labelled by the stage's clustering.
+pub(crate) fn synthetic_sequence(seed: u64, pseudo: &PseudoConfig) -> (SyntheticScene, LabelledSequence) {
+    let scene = SyntheticScene::generate(&SceneConfig {
+        seed,
+        ..SceneConfig::default()
+    })
+    .unwrap();
+    let name = format!("{seed:04}");
+    let sequence = LabelledSequence::from_boxes(
+        &name,
+        scene.reconstruction.clone(),
+        &scene.boxes_per_frame,
+        pseudo,
+    )
+    .unwrap();
+    (scene, sequence)
+}
+
+fn small_config() -> GbaConfig {
+    GbaConfig {
+        epochs: 25,
+        samples_per_object: 8,
+        ..GbaConfig::default()
+    }
+}
+
+#[test]
+fn the_learner_completes_held_out_synthetic_objects_at_least_as_well_as_the_fit_and_knows_when_it_is_right() {
+    let pseudo = PseudoConfig::default();
+    let config = small_config();
+    let prior = pseudo.boxfit.priors["Car"];
+    let train: Vec<LabelledSequence> = [31, 32]
+        .iter()
+        .map(|&s| synthetic_sequence(s, &pseudo).1)
+        .collect();
+    let objects = complete_objects(&train, "Car");
+    assert!(
+        objects.len() >= 10,
+        "only {} complete objects to train on",
+        objects.len()
+    );
+    let device = Device::default();
+    let (model, model_config, report) =
+        train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false).unwrap();
+    assert!(
+        report.last_epoch_loss[0] < 0.7 * report.first_epoch_loss[0],
+        "loss {:?} → {:?}",
+        report.first_epoch_loss,
+        report.last_epoch_loss
+    );
+
+    // Held-out scene: how many incomplete static cars each method gets right at BEV IoU 0.5.
+    let (scene, held_out) = synthetic_sequence(33, &pseudo);
+    let all = GbaConfig {
+        min_confidence: 0.0,
+        ..config.clone()
+    };
+    let (learned, asked) =
+        complete_sequence(&held_out, &model, &model_config, &all, &pseudo.boxfit, &device).unwrap();
+    let truth: Vec<ba2det_geom::Box3d> = scene
+        .objects
+        .iter()
+        .filter(|o| !o.moving)
+        .map(|o| o.boxes_in_world[0])
+        .collect();
+    let hit = |b: &ba2det_geom::Box3d| truth.iter().any(|t| bev_iou(b, t) >= 0.5);
+    let (mut fit_right, mut learned_right, mut confident, mut confident_right) = (0, 0, 0, 0);
+    for (record, l) in held_out.result.provenance.objects.iter().zip(&learned) {
+        let Some(l) = l else { continue };
+        fit_right += usize::from(record.box_in_world.as_ref().is_some_and(hit));
+        learned_right += usize::from(hit(&l.box_in_world));
+        if l.confidence >= config.min_confidence {
+            confident += 1;
+            confident_right += usize::from(hit(&l.box_in_world));
+        }
+    }
+    println!(
+        "asked {asked}: box fit right {fit_right}, G_θ right {learned_right}, confident {confident} \
+         ({confident_right} right); {report:?}"
+    );
+    assert!(
+        asked >= 5,
+        "only {asked} incomplete objects in the held-out scene"
+    );
+    assert!(
+        learned_right >= fit_right,
+        "G_θ right on {learned_right} of {asked}, box fit on {fit_right}"
+    );
+    assert!(
+        confident >= asked / 2 && confident_right as f64 >= 0.8 * confident as f64,
+        "{confident} of {asked} confident, {confident_right} of them right"
+    );
+}
+
+#[test]
+fn with_learned_boxes_puts_the_g_theta_box_in_every_line_of_the_object() {
+    let pseudo = PseudoConfig::default();
+    let (_, sequence) = synthetic_sequence(34, &pseudo);
+    let records = &sequence.result.provenance.objects;
+    let target = records
+        .iter()
+        .position(|r| r.provenance == Provenance::Incomplete)
+        .expect("an incomplete object");
+    let mut learned = vec![None; records.len()];
+    let fake = ba2det_geom::Box3d::new(
+        nalgebra::Point3::new(3.0, 1.65, 12.0),
+        ba2det_geom::Dimensions::new(1.5, 1.6, 3.9),
+        0.25,
+    );
+    learned[target] = Some(LearnedBox {
+        box_in_world: fake,
+        confidence: 0.9,
+    });
+    let (result, written, modulo_pi) = output::with_learned_boxes(&sequence, &learned, false);
+    let track = records[target].track_id;
+    assert_eq!(written.len(), 1);
+    assert!(modulo_pi.contains(&track));
+    assert_eq!(result.provenance.objects[target].provenance, Provenance::Learned);
+    let lines: Vec<&TrackedObject> = result.labels.iter().filter(|l| l.track_id == track).collect();
+    assert!(!lines.is_empty());
+    for l in lines {
+        let i = l.frame as usize;
+        let pose: ba2det_geom::CameraFromCamera =
+            sequence.reconstruction.camera_from_world(i).unwrap().relabel();
+        let expected = fake.transformed(&pose);
+        let got = l
+            .object
+            .box3d()
+            .expect("a 3D box on every line of the learned object");
+        assert!(
+            (got.bottom_center - expected.bottom_center).norm() < 0.02,
+            "frame {i}: {got:?} vs {expected:?}"
+        );
+    }
+    // The other lines are the box fit's.
+    let untouched = result
+        .labels
+        .iter()
+        .zip(&sequence.result.labels)
+        .filter(|(a, _)| a.track_id != track)
+        .all(|(a, b)| a == b);
+    assert!(untouched);
+}
+
+fn tiny_dataset(dir: &Path, sequences: usize) {
+    let synth = ba2det_data::synth::SynthConfig {
+        sequences,
+        frames: 8,
+        scale: 0.5,
+        ..Default::default()
+    };
+    ba2det_data::synth::generate_dataset(&synth, dir, &mut |_| {}).unwrap();
+}
+
+#[test]
+fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data, 2);
+    let run = dir.path().join("run");
+    let config = Ba2detConfig {
+        gba: GbaConfig {
+            min_complete_objects: 1000,
+            ..GbaConfig::default()
+        },
+        ..Ba2detConfig::default()
+    };
+    let options = StageOptions::default();
+    let summary = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
+    println!("{summary}");
+    // Two sequences: the last is validation, so one is labelled.
+    assert_eq!(summary.sequences, vec!["0000".to_string()]);
+    assert!(matches!(
+        summary.learner,
+        LearnerStatus::TooFewCompleteObjects { needed: 1000, .. }
+    ));
+    let layout = RunLayout::new(&run);
+    for set in [layout.boxfit_labels(), layout.gba_labels()] {
+        assert!(
+            ba2det_pipeline::labels::has_label_set(&set, "0000"),
+            "{}",
+            set.display()
+        );
+        assert!(RunLayout::provenance_file(&set, "0000").is_file());
+    }
+    assert!(!ba2det_pipeline::labels::has_label_set(
+        &layout.gba_labels(),
+        "0001"
+    ));
+    assert!(layout.gba_dir().join(METRICS_FILE).is_file());
+    assert_eq!(
+        summary.labels_3d.0, summary.labels_3d.1,
+        "fallback labels differ from box fit"
+    );
+    if summary.skipped.is_empty() {
+        assert!(
+            layout
+                .reconstruction_dir("0000")
+                .join("reconstruction.json")
+                .is_file()
+        );
+    }
+    let again = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
+    assert_eq!(again.cached_reconstructions, vec!["0000".to_string()]);
+    assert_eq!(again.boxfit_counts, summary.boxfit_counts);
+}
+
+#[test]
+fn semi_supervised_sequences_get_their_ground_truth_and_no_reconstruction() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data, 2);
+    let run = dir.path().join("run");
+    let config = Ba2detConfig {
+        gt_fraction: 1.0,
+        ..Ba2detConfig::default()
+    };
+    let summary = run_gba(&run, &data, &config, &Device::default(), &StageOptions::default()).unwrap();
+    let layout = RunLayout::new(&run);
+    assert_eq!(summary.gt_sequences, vec!["0000".to_string()]);
+    assert!(!layout.reconstruction_dir("0000").exists());
+    let (labels, heading) = ba2det_pipeline::labels::read_label_set(&layout.gba_labels(), "0000").unwrap();
+    let truth = ba2det_data::kitti::TrackingDataset::open(&data)
+        .unwrap()
+        .load_sequence("0000")
+        .unwrap()
+        .labels;
+    assert_eq!(labels.len(), truth.len());
+    assert!(heading.modulo_pi_tracks.is_empty());
+    assert!(summary.final_counts.ground_truth > 0, "{summary}");
+}
