@@ -11,8 +11,8 @@ use std::path::Path;
 use ba2det_data::kitti::{KittiObject, ObjectClass, TrackingDataset};
 use ba2det_data::viz::{self, BevCanvas};
 use ba2det_eval::{
-    Breakdown, EvalConfig, FrameKey, Frames, GtObject, Layout, MotionFilter, PseudoLabelConfig, WaymoMatch,
-    evaluate, load_labels, pseudo_label_quality,
+    Breakdown, Frames, GtObject, Layout, MotionFilter, PseudoLabelConfig, WaymoMatch, load_labels,
+    pseudo_label_quality,
 };
 use ba2det_model::{DecodeConfig, load_checkpoint};
 use burn::prelude::Device;
@@ -23,7 +23,7 @@ use crate::TrainError;
 use crate::batcher::{DetectionBatcher, load_rgb, resized_camera};
 use crate::config::DataConfig;
 use crate::dataset::{DetectionDataset, DetectionItem};
-use crate::validation::predict_items;
+use crate::validation::{evaluate_items, predict_items};
 
 /// The BEV / LET IoU threshold of every figure in the report.
 pub const REPORT_IOU: f64 = 0.5;
@@ -64,21 +64,7 @@ pub fn detector_metrics(
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
 ) -> DetectorMetrics {
-    let mut gt: Frames<GtObject> = Frames::new();
-    let mut pred: Frames<KittiObject> = Frames::new();
-    for (item, p) in items.iter().zip(predictions) {
-        let key = FrameKey::new(item.sequence.clone(), item.frame);
-        gt.insert(
-            key.clone(),
-            item.objects.iter().cloned().map(GtObject::new).collect(),
-        );
-        pred.insert(key, p.clone());
-    }
-    let config = EvalConfig {
-        max_distance: Some(max_distance),
-        ..EvalConfig::default().for_class(ObjectClass::Car)
-    };
-    let report = evaluate(&gt, &pred, &config);
+    let report = evaluate_items(items, predictions, max_distance);
     let waymo = |matching| {
         report
             .waymo
@@ -575,6 +561,7 @@ fn metric_cells(d: &DetectorRow) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ba2det_eval::FrameKey;
     use ba2det_geom::{Box2d, Box3d, Dimensions};
     use nalgebra::Point3;
 

@@ -2,7 +2,7 @@
 //! configured distance: LET-AP@0.5 and 3D AP@0.5, Waymo-style, the figures the BA²-Det paper reports).
 
 use ba2det_data::kitti::{KittiObject, ObjectClass};
-use ba2det_eval::{EvalConfig, FrameKey, Frames, GtObject, WaymoMatch, evaluate};
+use ba2det_eval::{EvalConfig, EvalReport, FrameKey, Frames, GtObject, WaymoMatch, evaluate};
 use ba2det_model::{DecodeConfig, Detection, Detector, DetectorConfig, decode};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -76,12 +76,13 @@ pub fn predict_items(
     Ok(out)
 }
 
-/// Scores predictions against the items' labels: cars within `max_distance` metres.
-pub fn score(
+/// Scores predictions against the items' labels with every `ba2det-eval` metric: cars within `max_distance`
+/// metres.
+pub fn evaluate_items(
     items: &[DetectionItem],
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
-) -> ValidationMetrics {
+) -> EvalReport {
     let mut gt: Frames<GtObject> = Frames::new();
     let mut pred: Frames<KittiObject> = Frames::new();
     for (item, p) in items.iter().zip(predictions) {
@@ -96,7 +97,16 @@ pub fn score(
         max_distance: Some(max_distance),
         ..EvalConfig::default().for_class(ObjectClass::Car)
     };
-    let report = evaluate(&gt, &pred, &config);
+    evaluate(&gt, &pred, &config)
+}
+
+/// Scores predictions against the items' labels: cars within `max_distance` metres.
+pub fn score(
+    items: &[DetectionItem],
+    predictions: &[Vec<KittiObject>],
+    max_distance: f64,
+) -> ValidationMetrics {
+    let report = evaluate_items(items, predictions, max_distance);
     let find = |matching: WaymoMatch| {
         report
             .waymo

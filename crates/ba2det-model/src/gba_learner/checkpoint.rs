@@ -8,7 +8,6 @@
 //! Both are written atomically, the weights first, so a folder whose `gba_learner.json` exists has complete
 //! weights of that config.
 
-use std::io::Write;
 use std::path::Path;
 
 use burn::prelude::*;
@@ -16,34 +15,12 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 
 use super::{GbaLearner, GbaLearnerConfig};
 use crate::ModelError;
+use crate::checkpoint::{io_error, write_atomic};
 
 /// File name of the weights inside a checkpoint folder.
 pub const GBA_WEIGHTS_FILE: &str = "gba_learner.safetensors";
 /// File name of the config inside a checkpoint folder.
 pub const GBA_CONFIG_FILE: &str = "gba_learner.json";
-
-fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ModelError + '_ {
-    move |source| ModelError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
-    let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
-    name.push(format!(".{}.tmp", std::process::id()));
-    let tmp = path.with_file_name(name);
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io_error(path))
-}
 
 /// Saves `model` and `config` into the folder `dir` (created if needed).
 ///
