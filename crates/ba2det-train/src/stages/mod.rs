@@ -74,6 +74,20 @@ impl Ba2detConfig {
                 self.gt_fraction
             ));
         }
+        self.gba.model.validate().map_err(|e| format!("gba.model: {e}"))?;
+        for (section, refine) in [
+            ("lba.refine", &self.lba.refine),
+            ("retrain.refine", &self.retrain.refine),
+        ] {
+            refine
+                .tracker
+                .validate()
+                .map_err(|e| format!("{section}.tracker: {e}"))?;
+            refine
+                .object_ba
+                .validate()
+                .map_err(|e| format!("{section}.object_ba: {e}"))?;
+        }
         self.detector.validate()
     }
 
@@ -218,6 +232,14 @@ mod tests {
             gt_sequences(&train, 1.0),
             names(&["0000", "0001", "0002", "0003"])
         );
+    }
+
+    #[test]
+    fn an_invalid_gba_learner_is_refused_before_any_network_is_built() {
+        let mut config = Ba2detConfig::default();
+        config.gba.model.point_channels.clear();
+        let err = config.validate().unwrap_err();
+        assert!(err.contains("gba.model"), "{err}");
     }
 
     #[test]
