@@ -48,7 +48,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &ClusterConfig::default(),
             &fit_config.priors,
         );
-        let fits = fit_objects(&scene.reconstruction, &objects, &fit_config);
+        let fits = fit_objects(
+            &scene.reconstruction,
+            &objects,
+            &scene.boxes_per_frame,
+            &fit_config,
+        );
         if let Some(debug) = args
             .iter()
             .find_map(|a| a.strip_prefix("--debug-track="))

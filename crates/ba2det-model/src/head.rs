@@ -1,6 +1,6 @@
 //! The prediction heads on the stride-4 map. Each head is a 3×3 convolution, ReLU and a 1×1 convolution.
 //!
-//! Channel layouts (what [`crate::decode`] and [`crate::loss`] read):
+//! Channel layouts (what [`mod@crate::decode`] and [`crate::loss`] read):
 //! - heatmap: one logit per class;
 //! - box2d: distances from the peak cell to the left, top, right and bottom box sides, in stride units;
 //! - offset: sub-cell offset (x, y) from the peak cell to the projected 3D centre, in stride units;

@@ -14,7 +14,7 @@
 //! ```
 //! Conventions: KITTI camera frame (x right, y down, z forward); the orientation head predicts the
 //! observation angle α, turned into the yaw `ry` with the ray angle at decoding. Geometry is f64
-//! (`ba2det-geom`); tensors are f32 and only [`targets`] and [`decode`] cross between them. No backend
+//! (`ba2det-geom`); tensors are f32 and only [`targets`] and [`mod@decode`] cross between them. No backend
 //! generic and no backend feature: the caller picks the `Device`.
 
 #![deny(missing_docs)]

@@ -16,8 +16,8 @@ use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
-use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject, TrackingDataset};
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject};
+use ba2det_data::synth::render_and_open;
 use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
 use ba2det_geom::{Box2d, Box3d, Dimensions, WorldFromCamera};
 use ba2det_pipeline::lba::{KeypointConfig, LbaConfig, gate_detections, refine_sequence};
@@ -137,18 +137,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let dir = PathBuf::from(format!("/tmp/ba2det-lba-moving/{seed}"));
         let data = dir.join("data");
         let start = std::time::Instant::now();
-        generate_dataset(
-            &SynthConfig {
-                seed: *seed,
-                sequences: 1,
-                frames,
-                ..SynthConfig::default()
-            },
-            &data,
-            &mut |_| {},
-        )?;
+        let dataset = render_and_open(&data, *seed, 1, frames, 1.0)?;
         let render_s = start.elapsed().as_secs_f64();
-        let dataset = TrackingDataset::open(&data)?;
         let name = dataset
             .sequence_names()
             .into_iter()

@@ -8,7 +8,10 @@
 //! Writes each seed's dataset and pseudo-label outputs under `/tmp/ba2det-pseudo-synth/SEED/`. Also prints, against
 //! the hidden truth, the static points per parked car and the share of points on moving cars flagged dynamic.
 //! Tuning flags: `--box-cell=PX --box-fast=T --box-eig=E` (tracker inside boxes), `--contact=R` (ground-contact
-//! ratio, 0 off), `--dump-corners=FRAME` (a PNG of the live tracks); `DIAG=1` prints every object and moving track,
+//! ratio, 0 off), `--no-refine` (no face refinement against the 2D boxes), `--silhouette` (scale the projections by the
+//! renderer's silhouette ratio 0.966 × 0.936 before comparing), `--min-gain=G` (refinement's minimum gain), `--min-agreement=A` (completeness
+//! gate on the 2D agreement, 0 off), `--min-span=DEG --min-points=N --min-extent=F` (the other completeness
+//! criteria), `--dump-corners=FRAME` (a PNG of the live tracks); `DIAG=1` prints every object and moving track,
 //! `DIAG_TRACK=ID` the per-box stage-1 figures and cluster points of one label track.
 
 use std::path::PathBuf;
@@ -97,11 +100,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let sequence = TrackingDataset::open(&data)?.load_sequence(&input.name)?;
         let labels = frame_labels(&sequence);
         let start = std::time::Instant::now();
-        let complete = pseudo_label(&sequence.name, reconstruction, &labels, &PseudoConfig::default())?;
+        let mut base = PseudoConfig::default();
+        if args.iter().any(|a| a == "--no-refine") {
+            base.boxfit.refine.enabled = false;
+        }
+        if let Some(v) = flag("min-agreement") {
+            base.boxfit.completeness.min_agreement = v;
+        }
+        if args.iter().any(|a| a == "--silhouette") {
+            // The renderer's cars are rounder than their boxes (`examples/box_projection_bias`).
+            base.boxfit.agreement.silhouette_scale = [0.966, 0.936];
+        }
+        if let Some(v) = flag("min-gain") {
+            base.boxfit.refine.min_gain = v;
+        }
+        if let Some(v) = flag("min-span") {
+            base.boxfit.completeness.min_view_span_deg = v;
+        }
+        if let Some(v) = flag("min-points") {
+            base.boxfit.completeness.min_points = v as usize;
+        }
+        if let Some(v) = flag("min-extent") {
+            base.boxfit.completeness.min_extent_fraction = v;
+        }
+        let complete = pseudo_label(&sequence.name, reconstruction, &labels, &base)?;
         let pseudo_s = start.elapsed().as_secs_f64();
         let fitted_config = PseudoConfig {
             incomplete: IncompletePolicy::FittedBox,
-            ..PseudoConfig::default()
+            ..base.clone()
         };
         let fitted = pseudo_label(&sequence.name, reconstruction, &labels, &fitted_config)?;
         write_pseudo_labels(&dir.join("pseudo"), reconstruction, &complete, Some(&labels))?;
@@ -441,6 +467,34 @@ fn print_point_diagnostics(
                     );
                 }
             }
+            let frame_boxes = ba2det_pipeline::pseudo::frame_labels(sequence);
+            let agreement = r.box_in_world.map(|b| {
+                ba2det_geom::boxfit::box_agreement(
+                    &b,
+                    reconstruction,
+                    object
+                        .boxes
+                        .iter()
+                        .map(|x| (x.frame, frame_boxes[x.frame].labels[x.box_index].object.bbox)),
+                    &ba2det_geom::boxfit::AgreementConfig::default(),
+                )
+            });
+            let gt_agreement = r.label_track_ids.first().and_then(|t| world_gt.get(t)).map(|b| {
+                ba2det_geom::boxfit::box_agreement(
+                    b,
+                    reconstruction,
+                    object
+                        .boxes
+                        .iter()
+                        .map(|x| (x.frame, frame_boxes[x.frame].labels[x.box_index].object.bbox)),
+                    &ba2det_geom::boxfit::AgreementConfig::default(),
+                )
+            });
+            print!(
+                "2D agreement {:?} (GT box {:?}) ",
+                agreement.map(|a| (a.frames, a.median_iou.map(|v| (v * 100.0).round() / 100.0))),
+                gt_agreement.map(|a| (a.frames, a.median_iou.map(|v| (v * 100.0).round() / 100.0)))
+            );
             println!(
                 "    object {:?} moving {moving} nearest {depth:.0} m: {:?} {:?}, {} boxes, {} points, dynamic {:.2}, span {:?}, observed {:?}, BEV IoU {iou:.2}",
                 r.label_track_ids,

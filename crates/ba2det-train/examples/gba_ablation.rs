@@ -3,7 +3,10 @@
 //!
 //! ```text
 //! cargo run --release -p ba2det-train --example gba_ablation -- [--frames=N] [--sequences=S] [seeds…]
+//!     [--min-agreement=A] [--rendered-only]
 //! ```
+//! `--min-agreement` overrides the G_θ gate on the 2D agreement (`GbaConfig::min_agreement`, 0 off);
+//! `--rendered-only` skips the reconstruction-level measurement.
 //! Two measurements per seed:
 //! 1. **rendered** (end to end): `ba2det_data::synth` renders S sequences, the `gba` stage reconstructs them
 //!    (dataset poses held fixed), clusters, fits, trains G_θ on their complete objects and completes the rest;
@@ -19,7 +22,7 @@
 use std::path::{Path, PathBuf};
 
 use ba2det_data::kitti::{KittiObject, TrackedObject, TrackingDataset};
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::render_and_open;
 use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
 use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene};
 use ba2det_geom::iou::bev_iou;
@@ -70,25 +73,18 @@ fn quality(
     Ok((q.recall[0].recall, q.recall[0].precision, q.num_labels, q.num_gt))
 }
 
-fn rendered(seed: u64, frames: usize, sequences: usize) -> Result<(), Error> {
+fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f64>) -> Result<(), Error> {
     let dir = PathBuf::from(format!("/tmp/ba2det-gba-ablation/{seed}"));
     let data = dir.join("data");
     let run = dir.join("run");
     let start = std::time::Instant::now();
-    generate_dataset(
-        &SynthConfig {
-            seed,
-            sequences,
-            frames,
-            ..SynthConfig::default()
-        },
-        &data,
-        &mut |_| {},
-    )?;
+    let names = render_and_open(&data, seed, sequences, frames, 1.0)?.sequence_names();
     let render_s = start.elapsed().as_secs_f64();
-    let names = TrackingDataset::open(&data)?.sequence_names();
     let mut config = Ba2detConfig::default();
     config.detector.data.train_sequences = names.clone();
+    if let Some(a) = min_agreement {
+        config.gba.min_agreement = a;
+    }
     let options = StageOptions {
         fresh: true,
         ..StageOptions::default()
@@ -234,9 +230,16 @@ fn main() -> Result<(), Error> {
     if seeds.is_empty() {
         seeds = vec![401, 402];
     }
+    let min_agreement = args
+        .iter()
+        .find_map(|a| a.strip_prefix("--min-agreement="))
+        .and_then(|v| v.parse().ok());
+    let rendered_only = args.iter().any(|a| a == "--rendered-only");
     for &seed in &seeds {
-        reconstruction_level(seed, sequences)?;
-        rendered(seed, frames, sequences)?;
+        if !rendered_only {
+            reconstruction_level(seed, sequences)?;
+        }
+        rendered(seed, frames, sequences, min_agreement)?;
     }
     Ok(())
 }

@@ -3,6 +3,9 @@
 //! Compiled only with a second backend: `cargo test --release -p ba2det-train --features ndarray backend`
 //! (or `--features wgpu`, through Mesa's lavapipe on a machine without a GPU).
 
+// Helpers outside `#[test]` functions are test code too: a failed step should fail the test loudly.
+#![allow(clippy::unwrap_used)]
+
 use ba2det_model::checkpoint::load_weights;
 use ba2det_model::{DetectorConfig, save_checkpoint};
 use burn::optim::{AdamWConfig, GradientsParams};
@@ -38,14 +41,7 @@ fn one_step(
 fn a_training_step_gives_the_same_loss_on_every_backend() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let synth = ba2det_data::synth::SynthConfig {
-        sequences: 1,
-        frames: 2,
-        scale: 0.25,
-        ..Default::default()
-    };
-    ba2det_data::synth::generate_dataset(&synth, &data, &mut |_| {}).unwrap();
-    let dataset = ba2det_data::kitti::TrackingDataset::open(&data).unwrap();
+    let dataset = ba2det_data::synth::render_and_open(&data, 1, 1, 2, 0.25).unwrap();
     let frames = DetectionDataset::from_tracking(&dataset, &dataset.sequence_names(), 1, false).unwrap();
     let config = DetectorConfig {
         input_width: 128,

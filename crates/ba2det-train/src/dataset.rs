@@ -225,21 +225,14 @@ mod tests {
     /// stripped to a 2D-only line, the others known.
     #[test]
     fn a_label_set_carries_modulo_pi_headings_and_2d_only_lines_into_the_loss_targets() {
-        use ba2det_data::synth::{SynthConfig, generate_dataset};
+        use ba2det_data::synth::render_and_open;
         use ba2det_model::{Assignment, DetectionTargets, DetectorConfig};
         use ba2det_pipeline::labels::write_label_set;
         use std::collections::BTreeSet;
 
         let dir = tempfile::tempdir().unwrap();
         let (data, labels_dir) = (dir.path().join("data"), dir.path().join("labels"));
-        let synth = SynthConfig {
-            sequences: 1,
-            frames: 2,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
-        let dataset = TrackingDataset::open(&data).unwrap();
+        let dataset = render_and_open(&data, 1, 1, 2, 0.25).unwrap();
         let name = dataset.sequence_names()[0].clone();
         let sequence = dataset.load_sequence(&name).unwrap();
         let model = DetectorConfig {
@@ -356,17 +349,10 @@ mod tests {
 
     #[test]
     fn a_missing_label_set_file_is_named_or_the_sequence_skipped() {
-        use ba2det_data::synth::{SynthConfig, generate_dataset};
+        use ba2det_data::synth::render_and_open;
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
-        let synth = SynthConfig {
-            sequences: 1,
-            frames: 1,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
-        let dataset = TrackingDataset::open(&data).unwrap();
+        let dataset = render_and_open(&data, 1, 1, 1, 0.25).unwrap();
         let names = dataset.sequence_names();
         let empty = dir.path().join("labels");
         let err = DetectionDataset::from_label_set(&dataset, &empty, &names, 1, false).unwrap_err();

@@ -99,8 +99,7 @@ pub fn track_sequence(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ba2det_data::kitti::TrackingDataset;
-    use ba2det_data::synth::{SynthConfig, generate_dataset};
+    use ba2det_data::synth::render_and_open;
     use ba2det_model::{DetectorConfig, save_checkpoint};
     use burn::prelude::Device;
 
@@ -108,13 +107,7 @@ mod tests {
     fn every_frame_gets_its_detections_in_frame_order_and_a_bad_image_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
-        let synth = SynthConfig {
-            sequences: 1,
-            frames: 5,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        let dataset = render_and_open(&data, 1, 1, 5, 0.25).unwrap();
         let config = DetectorConfig {
             input_width: 128,
             input_height: 64,
@@ -126,7 +119,6 @@ mod tests {
         let weights = dir.path().join("model");
         save_checkpoint(&weights, &config.init(&device), &config).unwrap();
         let predictor = Predictor::load(&weights, &device).unwrap();
-        let dataset = TrackingDataset::open(&data).unwrap();
         let mut sequence = dataset.load_sequence(&dataset.sequence_names()[0]).unwrap();
         // A threshold of 0 keeps every one of the top-k peaks, so each frame has exactly top_k detections.
         let decode = DecodeConfig {
@@ -158,14 +150,7 @@ mod tests {
     fn tracking_ground_truth_boxes_gives_one_track_id_per_object() {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
-        let synth = SynthConfig {
-            sequences: 1,
-            frames: 6,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
-        let dataset = TrackingDataset::open(&data).unwrap();
+        let dataset = render_and_open(&data, 1, 1, 6, 0.25).unwrap();
         let sequence = dataset.load_sequence(&dataset.sequence_names()[0]).unwrap();
         let poses: Vec<WorldFromCamera> = sequence
             .frames

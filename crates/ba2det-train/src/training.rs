@@ -438,17 +438,11 @@ fn smooth(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ba2det_data::synth::{SynthConfig, generate_dataset};
+    use ba2det_data::synth::render_and_open;
     use ba2det_model::DetectorConfig;
 
     fn tiny_dataset(root: &Path) {
-        let synth = SynthConfig {
-            sequences: 2,
-            frames: 3,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, root, &mut |_| {}).unwrap();
+        render_and_open(root, 1, 2, 3, 0.25).unwrap();
     }
 
     fn tiny_config() -> TrainingConfig {

@@ -10,7 +10,7 @@
 
 use std::path::Path;
 
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::render_and_open;
 use ba2det_model::{DetectorConfig, load_checkpoint};
 use ba2det_train::{
     DataConfig, OptimizerConfig, TrainError, TrainOptions, TrainingConfig, ValidationConfig, train_supervised,
@@ -19,13 +19,7 @@ use burn::prelude::*;
 
 /// Two sequences of 3 frames: sequence 0000 trains (3 steps per epoch at batch size 1), 0001 is held out.
 fn tiny_dataset(root: &Path) {
-    let synth = SynthConfig {
-        sequences: 2,
-        frames: 3,
-        scale: 0.25,
-        ..SynthConfig::default()
-    };
-    generate_dataset(&synth, root, &mut |_| {}).unwrap();
+    render_and_open(root, 1, 2, 3, 0.25).unwrap();
 }
 
 fn tiny_config() -> TrainingConfig {

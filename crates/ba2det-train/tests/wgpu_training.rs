@@ -14,7 +14,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::render_and_open;
 use ba2det_model::DetectorConfig;
 use ba2det_train::{DataConfig, TrainOptions, TrainingConfig, ValidationConfig, train_supervised};
 use burn::prelude::*;
@@ -47,13 +47,7 @@ fn training_steps_on_wgpu_give_the_flex_losses() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
     // Sequence 0000 trains: 4 frames, 2 steps per epoch at batch size 2.
-    let synth = SynthConfig {
-        sequences: 2,
-        frames: 4,
-        scale: 0.25,
-        ..SynthConfig::default()
-    };
-    generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+    render_and_open(&data, 1, 2, 4, 0.25).unwrap();
     let config = TrainingConfig {
         model: DetectorConfig {
             input_width: 128,

@@ -20,7 +20,7 @@ use ba2det_geom::PinholeCamera;
 
 use crate::DatasetError;
 use crate::io::{write_atomic, write_json_atomic};
-use crate::kitti::{SequenceMeta, TrackingCalib, calib, poses, tracking};
+use crate::kitti::{SequenceMeta, TrackingCalib, TrackingDataset, calib, poses, tracking};
 
 use super::SynthError;
 use super::config::SynthConfig;
@@ -79,6 +79,32 @@ impl DatasetSummary {
             0.0
         }
     }
+}
+
+/// Renders a synthetic dataset under `root` and opens it: the set-up of tests and examples.
+///
+/// `sequences` ordinary sequences of `frames` frames at image `scale`, drawn with `seed`; every other field is
+/// [`SynthConfig::default`]'s (no stop sequence). Scale 0.25 gives 311 × 94 images, a few milliseconds a frame.
+///
+/// # Errors
+/// As [`generate_dataset`] (an out-of-range count or scale is [`SynthError::InvalidConfig`]), and
+/// [`SynthError::Dataset`] when the written dataset cannot be opened.
+pub fn render_and_open(
+    root: &Path,
+    seed: u64,
+    sequences: usize,
+    frames: usize,
+    scale: f64,
+) -> Result<TrackingDataset, SynthError> {
+    let config = SynthConfig {
+        seed,
+        sequences,
+        frames,
+        scale,
+        ..SynthConfig::default()
+    };
+    generate_dataset(&config, root, &mut |_| {})?;
+    Ok(TrackingDataset::open(root)?)
 }
 
 /// The KITTI tracking calibration of a synthetic camera: `P2 = K [I | 0]` (the synthetic camera is the reference

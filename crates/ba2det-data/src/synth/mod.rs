@@ -46,7 +46,9 @@ mod texture;
 mod vehicle;
 
 pub use config::{KITTI_CX, KITTI_CY, KITTI_FOCAL, KITTI_HEIGHT, KITTI_WIDTH, SynthConfig};
-pub use dataset::{DatasetSummary, Progress, SequenceSummary, generate_dataset, synth_calib};
+pub use dataset::{
+    DatasetSummary, Progress, SequenceSummary, generate_dataset, render_and_open, synth_calib,
+};
 pub use frame::{
     FULLY_VISIBLE_MAX_OCCLUDED, ObjectLabel, PARTLY_OCCLUDED_MAX_OCCLUDED, RenderedFrame, SequenceGenerator,
     TrackInfo, kitti_camera, occlusion_level, truncation,

@@ -337,3 +337,27 @@ fn the_overview_shows_frames_and_a_birds_eye_view() {
     assert_eq!(img.height(), 2 * g.camera().height);
     assert!(img.width() > g.camera().width);
 }
+
+#[test]
+fn render_and_open_writes_the_asked_dataset_and_opens_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = render_and_open(dir.path(), 3, 2, 2, 0.25).unwrap();
+    assert_eq!(
+        dataset.sequence_names(),
+        vec!["0000".to_string(), "0001".to_string()]
+    );
+    let seq = dataset.load_sequence("0001").unwrap();
+    assert_eq!((seq.frames.len(), seq.camera.width), (2, 311));
+    let written: SynthConfig =
+        serde_json::from_slice(&std::fs::read(dir.path().join("synth.json")).unwrap()).unwrap();
+    let expected = SynthConfig {
+        seed: 3,
+        sequences: 2,
+        frames: 2,
+        scale: 0.25,
+        ..SynthConfig::default()
+    };
+    assert_eq!(written, expected);
+    let err = render_and_open(&dir.path().join("bad"), 1, 1, 1, 0.0).unwrap_err();
+    assert!(err.to_string().contains("scale"), "{err}");
+}

@@ -4,6 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::agreement::{AgreementConfig, RefineConfig};
 use crate::Dimensions;
 
 /// How the bird's-eye-view rectangle is chosen among the orientations searched.
@@ -41,17 +42,23 @@ pub struct CompletenessConfig {
     pub min_points: usize,
     /// Both observed bird's-eye-view extents must reach this fraction of the class prior's minimum size.
     pub min_extent_fraction: f64,
+    /// The (refined) box must agree with the object's 2D boxes at least this well: trimmed mean 2D IoU of its
+    /// projections ([`super::agreement`]); 0 switches the check off.
+    pub min_agreement: f64,
 }
 
 impl Default for CompletenessConfig {
-    /// 30° of viewing directions, ≥ 30 points, both sides ≥ 80 % of the prior minimum: tuned on the synthetic
-    /// scenes of [`crate::cluster::synthetic`] (seeds 1–3), where it keeps the fitted boxes of complete static cars
-    /// within 50 m at BEV AP@0.5 ≥ 0.8.
+    /// 15° of viewing directions, ≥ 20 points, both sides ≥ 70 % of the prior minimum, and agreement ≥ 0.6 with
+    /// the 2D boxes. On the rendered seeds 201–206 (`examples/pseudo_synth` in ba2det-pipeline), the complete
+    /// fits that passed everything else but sat 1–3 m off (drifted points trailing behind the car) agreed
+    /// 0.37–0.53 with their 2D boxes, the good ones 0.62–0.69; with that gate the looser span, point and extent
+    /// limits (were 30°, 30, 80 %) give 9 instead of 6 complete objects at label precision 0.98–1.0.
     fn default() -> Self {
         Self {
-            min_view_span_deg: 30.0,
-            min_points: 30,
-            min_extent_fraction: 0.8,
+            min_view_span_deg: 15.0,
+            min_points: 20,
+            min_extent_fraction: 0.7,
+            min_agreement: 0.6,
         }
     }
 }
@@ -74,6 +81,10 @@ pub struct BoxFitConfig {
     pub priors: ClassPriors,
     /// Completeness criterion.
     pub completeness: CompletenessConfig,
+    /// How a 3D box is compared with the object's 2D boxes.
+    pub agreement: AgreementConfig,
+    /// Moving the side faces to where the 2D boxes put them.
+    pub refine: RefineConfig,
 }
 
 impl Default for BoxFitConfig {
@@ -113,6 +124,8 @@ impl Default for BoxFitConfig {
             top_quantile: 0.03,
             priors,
             completeness: CompletenessConfig::default(),
+            agreement: AgreementConfig::default(),
+            refine: RefineConfig::default(),
         }
     }
 }

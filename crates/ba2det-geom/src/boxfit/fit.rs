@@ -4,9 +4,10 @@ use nalgebra::{Point2, Point3, Rotation3, Unit, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::rectangle::{fit_rectangle, quantile};
-use super::{BoxFitConfig, ClassPrior};
+use super::{BoxFitConfig, ClassPrior, box_agreement, refine_to_boxes};
 use crate::cluster::{ClusterOutcome, ObjectCluster};
 use crate::pose::{CameraFromCamera, wrap_angle_half};
+use crate::track2d::LabelledBox;
 use crate::{Box3d, Dimensions, GeometryError, Plane, Reconstruction};
 
 /// A fitted 3D box and what is known about it.
@@ -22,8 +23,16 @@ pub struct FittedBox {
     pub view_span: f64,
     /// Number of points fitted.
     pub point_count: usize,
-    /// Whether the cluster passes the completeness criterion (extent observed, not guessed).
+    /// Whether the cluster passes the completeness criterion (extent observed, not guessed, and the box agrees
+    /// with the 2D boxes).
     pub complete: bool,
+    /// Trimmed mean 2D IoU of the final box's projections with the object's 2D boxes
+    /// ([`super::agreement`]); `None` when too few untruncated frames could be scored (or none were given).
+    #[serde(default)]
+    pub agreement: Option<f64>,
+    /// Whether the side faces were moved to agree with the 2D boxes ([`super::refine_to_boxes`]).
+    #[serde(default)]
+    pub refined: bool,
 }
 
 /// Fits a box to `points_in_world`, seen from cameras at `viewers_in_world` (in frame order).
@@ -180,16 +189,23 @@ pub fn fit_box(
         view_span,
         point_count: points.len(),
         complete,
+        agreement: None,
+        refined: false,
     })
 }
 
 /// Fits a box to every object of [`crate::cluster::double_cluster`] that is a plausible static cluster of a class
 /// with a prior; `None` for the others (moving, too few points, implausible, unknown class, degenerate fit).
 ///
-/// The viewers are the camera centres of the registered frames of the object's boxes.
+/// The viewers are the camera centres of the registered frames of the object's boxes. Each fit is then checked
+/// against the object's 2D boxes (`boxes_per_frame`, the lists the clustering used): when it was seen over at
+/// least [`super::RefineConfig::min_view_span_deg`], its side faces move to where the 2D boxes put them
+/// ([`super::refine_to_boxes`]), and a complete fit stays complete only when its agreement reaches
+/// [`super::CompletenessConfig::min_agreement`].
 pub fn fit_objects(
     reconstruction: &Reconstruction,
     objects: &[ObjectCluster],
+    boxes_per_frame: &[Vec<LabelledBox>],
     config: &BoxFitConfig,
 ) -> Vec<Option<FittedBox>> {
     objects
@@ -211,21 +227,71 @@ pub fn fit_objects(
                 .filter_map(|&f| reconstruction.camera_from_world(f))
                 .map(|camera_from_world| camera_from_world.inverse().transform_point(&Point3::origin()))
                 .collect();
-            match fit_box(
+            let fit = match fit_box(
                 &points,
                 &viewers,
                 reconstruction.ground_plane.as_ref(),
                 prior,
                 config,
             ) {
-                Ok(fit) => Some(fit),
+                Ok(fit) => fit,
                 Err(error) => {
                     tracing::debug!(object = object.id, %error, "no box for object");
-                    None
+                    return None;
                 }
-            }
+            };
+            let annotated = object.boxes.iter().filter_map(|b| {
+                let labelled = boxes_per_frame.get(b.frame)?.get(b.box_index)?;
+                Some((b.frame, labelled.bbox))
+            });
+            Some(check_against_boxes(
+                fit,
+                reconstruction,
+                annotated.collect(),
+                &points,
+                prior,
+                config,
+            ))
         })
         .collect()
+}
+
+/// Refines `fit` against the object's annotated boxes and gates its completeness on the agreement (see
+/// [`fit_objects`]).
+fn check_against_boxes(
+    mut fit: FittedBox,
+    reconstruction: &Reconstruction,
+    annotated: Vec<(usize, crate::Box2d)>,
+    points: &[Point3<f64>],
+    prior: &ClassPrior,
+    config: &BoxFitConfig,
+) -> FittedBox {
+    let refine = &config.refine;
+    if refine.enabled && fit.view_span >= refine.min_view_span_deg.to_radians() {
+        let size_range = (
+            (prior.min.length, prior.max.length.max(prior.min.length)),
+            (prior.min.width, prior.max.width.max(prior.min.width)),
+        );
+        if let Some((refined, _)) = refine_to_boxes(
+            &fit.box_in_world,
+            reconstruction,
+            annotated.iter().copied(),
+            points,
+            size_range,
+            &config.agreement,
+            refine,
+        ) {
+            fit.refined = refined != fit.box_in_world;
+            fit.box_in_world = refined;
+        }
+    }
+    fit.agreement =
+        box_agreement(&fit.box_in_world, reconstruction, annotated, &config.agreement).trimmed_mean_iou;
+    let agrees = fit
+        .agreement
+        .is_some_and(|a| a >= config.completeness.min_agreement);
+    fit.complete = fit.complete && (agrees || config.completeness.min_agreement <= 0.0);
+    fit
 }
 
 /// The angular span of the bearings from `center` to the viewers in the (x, z) plane: 2π minus the widest gap.
@@ -248,6 +314,7 @@ fn view_span(center: &Point2<f64>, viewers: &[Point3<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::boxfit::CompletenessConfig;
     use crate::iou::bev_iou;
     use crate::pose::angle_distance_mod_pi;
     use rand::{Rng, SeedableRng};
@@ -438,5 +505,68 @@ mod tests {
         assert!((view_span(&c, &[at(170.0), at(-170.0)]) - 20f64.to_radians()).abs() < 1e-9);
         assert!((view_span(&c, &[at(10.0), at(50.0), at(30.0)]) - 40f64.to_radians()).abs() < 1e-9);
         assert_eq!(view_span(&c, &[at(10.0)]), 0.0);
+    }
+
+    #[test]
+    fn fit_objects_scores_every_fit_against_its_2d_boxes_and_gates_completeness_on_it() {
+        use crate::cluster::synthetic::{SceneConfig, SyntheticScene};
+        use crate::cluster::{ClusterConfig, double_cluster};
+        use crate::track2d::{TrackerConfig, link_tracks};
+        let scene = SyntheticScene::generate(&SceneConfig {
+            seed: 11,
+            ..SceneConfig::default()
+        })
+        .unwrap();
+        let tracks = link_tracks(
+            &scene.boxes_per_frame,
+            &scene.reconstruction,
+            &TrackerConfig::default(),
+        );
+        let config = BoxFitConfig::default();
+        let objects = double_cluster(
+            &scene.reconstruction,
+            &scene.boxes_per_frame,
+            &tracks,
+            &ClusterConfig::default(),
+            &config.priors,
+        );
+        let fits = fit_objects(&scene.reconstruction, &objects, &scene.boxes_per_frame, &config);
+        let complete: Vec<&FittedBox> = fits.iter().flatten().filter(|f| f.complete).collect();
+        assert!(complete.len() >= 5, "{} complete fits", complete.len());
+        for f in &complete {
+            let a = f.agreement.unwrap();
+            assert!(
+                a >= config.completeness.min_agreement,
+                "complete with agreement {a:.3}"
+            );
+        }
+        // An unreachable agreement leaves nothing complete; 0 switches the gate off.
+        let strict = BoxFitConfig {
+            completeness: CompletenessConfig {
+                min_agreement: 1.01,
+                ..config.completeness.clone()
+            },
+            ..config.clone()
+        };
+        let strict_fits = fit_objects(&scene.reconstruction, &objects, &scene.boxes_per_frame, &strict);
+        assert_eq!(strict_fits.iter().flatten().filter(|f| f.complete).count(), 0);
+        let off = BoxFitConfig {
+            completeness: CompletenessConfig {
+                min_agreement: 0.0,
+                ..config.completeness.clone()
+            },
+            ..config.clone()
+        };
+        let off_fits = fit_objects(&scene.reconstruction, &objects, &scene.boxes_per_frame, &off);
+        assert!(off_fits.iter().flatten().filter(|f| f.complete).count() >= complete.len());
+        // Without 2D boxes nothing can be scored, and nothing is complete while the gate is on.
+        let none: Vec<Vec<LabelledBox>> = vec![Vec::new(); scene.boxes_per_frame.len()];
+        let unscored = fit_objects(&scene.reconstruction, &objects, &none, &config);
+        assert!(
+            unscored
+                .iter()
+                .flatten()
+                .all(|f| f.agreement.is_none() && !f.complete)
+        );
     }
 }

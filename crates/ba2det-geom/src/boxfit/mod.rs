@@ -9,12 +9,15 @@
 //!                                     └──────────┘
 //! ```
 //!
-//! Split into the rectangle search ([`rectangle`]), the box fit ([`fit`]) and its settings ([`config`]).
+//! Split into the rectangle search ([`rectangle`]), the box fit ([`fit`]), its settings ([`config`]) and the
+//! agreement of a 3D box with the object's 2D boxes ([`agreement`]).
 
+pub mod agreement;
 pub mod config;
 pub mod fit;
 pub mod rectangle;
 
+pub use agreement::{AgreementConfig, BoxAgreement, RefineConfig, box_agreement, refine_to_boxes};
 pub use config::{BoxFitConfig, ClassPrior, ClassPriors, CompletenessConfig, RectangleCriterion};
 pub use fit::{FittedBox, fit_box, fit_objects};
 pub use rectangle::{BevRectangle, fit_rectangle};

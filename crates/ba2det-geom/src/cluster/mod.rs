@@ -56,7 +56,12 @@ mod tests {
             &ClusterConfig::default(),
             &fit_config.priors,
         );
-        let fits = fit_objects(&scene.reconstruction, &objects, &fit_config);
+        let fits = fit_objects(
+            &scene.reconstruction,
+            &objects,
+            &scene.boxes_per_frame,
+            &fit_config,
+        );
         let pseudo: Vec<WorldPseudoBox> = fits
             .iter()
             .flatten()

@@ -161,7 +161,7 @@ pub fn pseudo_label(
         &config.cluster,
         &config.boxfit.priors,
     );
-    let fits = fit_objects(reconstruction, &objects, &config.boxfit);
+    let fits = fit_objects(reconstruction, &objects, &boxes_per_frame, &config.boxfit);
 
     let mut records = Vec::with_capacity(objects.len());
     let mut owner: HashMap<BoxRef, usize> = HashMap::new();

@@ -6,7 +6,8 @@
 //!   every training video without 3D GT:
 //!     relabel::detect_sequence ──▶ lba::refine_sequence (world-frame tracker, KLT keypoints, local BA,
 //!                                  2D gating onto the given 2D boxes)
-//!       ──▶ lba::merge_labels(FillMissing) with RUN/pseudo ──▶ RUN/pseudo-lba        (label set)
+//!       ──▶ lba::merge_labels(FillMissing) with RUN/pseudo ──▶ RUN/pseudo-lba        (label set, and
+//!                                                              provenance/SSSS.json: LbaSequenceProvenance)
 //!                                                              RUN/lba/sequences/SSSS.json (per video)
 //!   GT videos (semi-supervised mode) are copied unchanged.
 //! RUN/lba/metrics.json: the LbaSummary
@@ -14,8 +15,10 @@
 //!
 //! Ego poses come from the run's reconstruction (`RUN/reconstruction/SSSS/reconstruction.json`), else from the
 //! dataset ([`super::retrain::ego_poses`]). A killed run resumes: a finished detector is reused when its
-//! resolved config equals the run's (otherwise training resumes from its last checkpoint), and a video whose
-//! labels exist is not refined again while the detector is reused (`fresh` recomputes everything).
+//! resolved config equals the run's and it was trained on the same GBA labels (a fingerprint of their bytes,
+//! `RUN/lba/detector/inputs.fingerprint`); under a changed config training resumes from its last checkpoint,
+//! under changed labels it starts over. A video whose labels exist is not refined again while the detector is
+//! reused (`fresh` recomputes everything).
 //!
 //! When the dataset has 3D ground truth with motion flags (`meta/`), each video also reports the recall of the
 //! moving cars at BEV IoU 0.5 of the GBA labels, of the raw detections gated onto the 2D boxes, of the
@@ -34,9 +37,9 @@ use ba2det_pipeline::lba::{LbaConfig, MergePolicy, gate_detections, merge_labels
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
+use super::fingerprint::{FINGERPRINT_FILE, Fingerprint, record, recorded};
 use super::retrain::ego_poses;
-use super::{Ba2detConfig, RunLayout, StageOptions, gt_sequences};
-use crate::dataset::split_sequences;
+use super::{Ba2detConfig, RunLayout, StageOptions, detector_split, gt_sequences};
 use crate::relabel::detect_sequence;
 use crate::training::{
     FINAL_MODEL_DIR, LabelSource, RUN_CONFIG_FILE, SUMMARY_FILE, TrainOptions, train_detector,
@@ -238,6 +241,143 @@ impl std::fmt::Display for LbaSummary {
     }
 }
 
+/// Where the 3D box of a label line of `RUN/pseudo-lba` came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LbaLineSource {
+    /// The sequence's 3D ground truth (semi-supervised mode), copied unchanged.
+    GroundTruth,
+    /// The GBA stage's label (`RUN/pseudo`), kept.
+    Gba,
+    /// A 3D track of the detector's detections (tracking, and local BA where it ran), gated onto the 2D box.
+    Tracking,
+    /// No 3D box: the line supervises the 2D box only.
+    TwoDOnly,
+}
+
+/// Label lines of one sequence by [`LbaLineSource`] (DontCare lines not counted).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct LbaSourceCounts {
+    /// [`LbaLineSource::GroundTruth`] lines.
+    pub ground_truth: usize,
+    /// [`LbaLineSource::Gba`] lines.
+    pub gba: usize,
+    /// [`LbaLineSource::Tracking`] lines.
+    pub tracking: usize,
+    /// Those of them whose track is moving (heading from the direction of motion).
+    pub tracking_moving: usize,
+    /// [`LbaLineSource::TwoDOnly`] lines.
+    pub two_d_only: usize,
+}
+
+/// One track of a sequence of `RUN/pseudo-lba`: the frames of its lines by source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LbaTrackProvenance {
+    /// The label track id.
+    pub track_id: i64,
+    /// Its class.
+    pub class: ObjectClass,
+    /// Whether its 3D heading is known only modulo π (as the label set's heading file says).
+    pub modulo_pi: bool,
+    /// For a track with [`LbaLineSource::Tracking`] lines: whether their boxes are a moving object's, with the
+    /// heading from the direction of motion (local BA found it moving; otherwise the heading is modulo π).
+    /// `None` without tracking lines.
+    pub moving: Option<bool>,
+    /// Frames of its [`LbaLineSource::GroundTruth`] lines.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub ground_truth_frames: Vec<u32>,
+    /// Frames of its [`LbaLineSource::Gba`] lines.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gba_frames: Vec<u32>,
+    /// Frames of its [`LbaLineSource::Tracking`] lines.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tracking_frames: Vec<u32>,
+    /// Frames of its [`LbaLineSource::TwoDOnly`] lines.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub two_d_only_frames: Vec<u32>,
+}
+
+/// `RUN/pseudo-lba/provenance/SSSS.json`: where every 3D box of a sequence's labels came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LbaSequenceProvenance {
+    /// The sequence.
+    pub sequence: String,
+    /// How tracked boxes were merged into the GBA labels.
+    pub merge: MergePolicy,
+    /// Label lines written (DontCare included).
+    pub labels: usize,
+    /// Lines by source.
+    pub counts: LbaSourceCounts,
+    /// One record per non-DontCare track, by track id.
+    pub tracks: Vec<LbaTrackProvenance>,
+}
+
+/// The provenance of one sequence's merged labels. `merged[i]` is the merge of `base[i]` (what
+/// [`merge_labels`] returns: one line per base line, in its order); a line whose 3D box differs from its base
+/// line's took a tracked box. `tracked_modulo_pi` are the track ids whose tracked boxes have a heading known
+/// only modulo π (the others moved); `ground_truth` marks a sequence copied from its 3D ground truth.
+fn lba_provenance(
+    sequence: &str,
+    base: &[TrackedObject],
+    merged: &[TrackedObject],
+    merged_modulo_pi: &BTreeSet<i64>,
+    tracked_modulo_pi: &BTreeSet<i64>,
+    ground_truth: bool,
+    merge: MergePolicy,
+) -> LbaSequenceProvenance {
+    let mut counts = LbaSourceCounts::default();
+    let mut tracks: std::collections::BTreeMap<i64, LbaTrackProvenance> = std::collections::BTreeMap::new();
+    for (b, m) in base.iter().zip(merged) {
+        if m.object.class == ObjectClass::DontCare {
+            continue;
+        }
+        let source = match (m.object.has_3d(), ground_truth) {
+            (false, _) => LbaLineSource::TwoDOnly,
+            (true, true) => LbaLineSource::GroundTruth,
+            (true, false) if m.object == b.object => LbaLineSource::Gba,
+            (true, false) => LbaLineSource::Tracking,
+        };
+        let moving = !tracked_modulo_pi.contains(&m.track_id);
+        let track = tracks.entry(m.track_id).or_insert_with(|| LbaTrackProvenance {
+            track_id: m.track_id,
+            class: m.object.class.clone(),
+            modulo_pi: merged_modulo_pi.contains(&m.track_id),
+            moving: None,
+            ground_truth_frames: Vec::new(),
+            gba_frames: Vec::new(),
+            tracking_frames: Vec::new(),
+            two_d_only_frames: Vec::new(),
+        });
+        match source {
+            LbaLineSource::GroundTruth => {
+                counts.ground_truth += 1;
+                track.ground_truth_frames.push(m.frame);
+            }
+            LbaLineSource::Gba => {
+                counts.gba += 1;
+                track.gba_frames.push(m.frame);
+            }
+            LbaLineSource::Tracking => {
+                counts.tracking += 1;
+                counts.tracking_moving += usize::from(moving);
+                track.moving = Some(moving);
+                track.tracking_frames.push(m.frame);
+            }
+            LbaLineSource::TwoDOnly => {
+                counts.two_d_only += 1;
+                track.two_d_only_frames.push(m.frame);
+            }
+        }
+    }
+    LbaSequenceProvenance {
+        sequence: sequence.to_string(),
+        merge,
+        labels: merged.len(),
+        counts,
+        tracks: tracks.into_values().collect(),
+    }
+}
+
 fn output_error(e: impl std::fmt::Display) -> TrainError {
     TrainError::Output(e.to_string())
 }
@@ -301,7 +441,30 @@ fn moving_recall(gt: &Frames<GtObject>, sequence: &str, labels: &[TrackedObject]
     }
 }
 
+/// The fingerprint of the detector's training labels: per training sequence in name order, the bytes of its
+/// GBA label file and heading file in `RUN/pseudo`. The config is compared on its own (a changed config may
+/// resume the old checkpoints; changed labels may not).
+///
+/// # Errors
+/// [`TrainError::Output`] naming a file that exists but cannot be read.
+fn detector_inputs(gba_dir: &Path, train_names: &[String]) -> Result<String, TrainError> {
+    let mut names: Vec<&String> = train_names.iter().collect();
+    names.sort_unstable();
+    let mut fingerprint = Fingerprint::new();
+    for name in names {
+        fingerprint
+            .bytes(name.as_bytes())
+            .file(&RunLayout::label_file(gba_dir, name))?
+            .file(&heading_file(gba_dir, name))?;
+    }
+    Ok(fingerprint.hex())
+}
+
 /// Trains (or reuses) the detector on the GBA labels; returns its summary and whether it was reused.
+///
+/// A finished detector is reused when its config is `detector_config` and it was trained on the same labels
+/// (the fingerprint in `RUN/lba/detector/inputs.fingerprint`). Otherwise it trains, resuming the checkpoints
+/// there only when the labels are the same.
 fn detector_on_gba_labels(
     layout: &RunLayout,
     data: &Path,
@@ -311,7 +474,11 @@ fn detector_on_gba_labels(
 ) -> Result<(TrainSummary, bool), TrainError> {
     let dir = layout.lba_detector();
     let summary_path = dir.join(SUMMARY_FILE);
+    let fingerprint_file = dir.join(FINGERPRINT_FILE);
+    let inputs = detector_inputs(&layout.gba_labels(), &detector_config.data.train_sequences)?;
+    let same_inputs = recorded(&fingerprint_file).as_deref() == Some(inputs.as_str());
     let finished = !options.fresh
+        && same_inputs
         && summary_path.is_file()
         && dir.join(FINAL_MODEL_DIR).is_dir()
         && TrainingConfig::from_toml_file(&dir.join(RUN_CONFIG_FILE)).is_ok_and(|c| &c == detector_config);
@@ -319,8 +486,15 @@ fn detector_on_gba_labels(
         tracing::info!("lba: reusing the finished detector in {}", dir.display());
         return Ok((read_json(&summary_path)?, true));
     }
+    // The summary marks a finished detector: removed before the new fingerprint is recorded, so that a killed
+    // run never pairs the old weights with the new labels.
+    if summary_path.is_file() {
+        std::fs::remove_file(&summary_path)
+            .map_err(|e| output_error(format!("{}: {e}", summary_path.display())))?;
+    }
+    record(&fingerprint_file, &inputs)?;
     let train_options = TrainOptions {
-        resume: !options.fresh,
+        resume: !options.fresh && same_inputs,
         skip_bad: options.skip_bad,
         progress: options.progress,
     };
@@ -345,11 +519,7 @@ pub fn run_lba(
     let start = Instant::now();
     let layout = RunLayout::new(run);
     let dataset = TrackingDataset::open(data)?;
-    let (train_names, val_names) = split_sequences(
-        &dataset.sequence_names(),
-        &config.detector.data.train_sequences,
-        &config.detector.data.val_sequences,
-    )?;
+    let (train_names, detector_config) = detector_split(&dataset.sequence_names(), &config.detector)?;
     let gba_dir = layout.gba_labels();
     let missing: Vec<&String> = train_names
         .iter()
@@ -362,10 +532,6 @@ pub fn run_lba(
         )));
     }
     let gt_names = gt_sequences(&train_names, config.gt_fraction);
-    // The split made explicit (naming only the training sequences would leave validation empty).
-    let mut detector_config = config.detector.clone();
-    detector_config.data.train_sequences = train_names.clone();
-    detector_config.data.val_sequences = val_names;
 
     let (training, detector_reused) =
         detector_on_gba_labels(&layout, data, &detector_config, device, options)?;
@@ -384,7 +550,13 @@ pub fn run_lba(
     };
     for name in &train_names {
         let metrics_path = stage_dir.join(LBA_SEQUENCES_DIR).join(format!("{name}.json"));
-        if detector_reused && !options.fresh && labels_done(&out_dir, name) && metrics_path.is_file() {
+        let provenance_path = RunLayout::provenance_file(&out_dir, name);
+        if detector_reused
+            && !options.fresh
+            && labels_done(&out_dir, name)
+            && provenance_path.is_file()
+            && metrics_path.is_file()
+        {
             summary.sequences.push(read_json(&metrics_path)?);
             summary.sequences_reused += 1;
             continue;
@@ -407,8 +579,8 @@ pub fn run_lba(
             moving_recall: None,
             seconds: 0.0,
         };
-        let (labels, modulo_pi) = if metrics.ground_truth {
-            (base, base_modulo_pi)
+        let (labels, modulo_pi, tracked_modulo_pi) = if metrics.ground_truth {
+            (base.clone(), base_modulo_pi.clone(), BTreeSet::new())
         } else {
             let poses = ego_poses(&layout, &sequence)?;
             if options.progress {
@@ -437,8 +609,17 @@ pub fn run_lba(
                     merged: moving_recall(&gt, name, &labels),
                 });
             }
-            (labels, modulo_pi)
+            (labels, modulo_pi, refined.modulo_pi_tracks)
         };
+        let provenance = lba_provenance(
+            name,
+            &base,
+            &labels,
+            &modulo_pi,
+            &tracked_modulo_pi,
+            metrics.ground_truth,
+            lba.merge,
+        );
         metrics.merged_3d = count_3d(&labels);
         metrics.merged_modulo_pi_tracks = modulo_pi.len();
         metrics.seconds = seq_start.elapsed().as_secs_f64();
@@ -448,6 +629,7 @@ pub fn run_lba(
                 out_dir.display()
             ))
         })?;
+        write_json_atomic(&provenance_path, &provenance)?;
         write_json_atomic(&metrics_path, &metrics)?;
         summary.sequences.push(metrics);
     }
@@ -465,7 +647,7 @@ pub fn run_lba(
 mod tests {
     use super::*;
     use ba2det_data::kitti::KittiObject;
-    use ba2det_data::synth::{SynthConfig, generate_dataset};
+    use ba2det_data::synth::render_and_open;
     use ba2det_model::DetectorConfig;
 
     /// A stand-in for the GBA stage: the ground truth with the moving tracks 2D-only and the rest modulo π.
@@ -492,6 +674,22 @@ mod tests {
         }
     }
 
+    /// A 128 × 64 detector trained for one step of 2 images.
+    fn tiny_config() -> Ba2detConfig {
+        let mut config = Ba2detConfig::default();
+        config.detector.model = DetectorConfig {
+            input_width: 128,
+            input_height: 64,
+            neck_channels: 16,
+            head_channels: 16,
+            ..DetectorConfig::default()
+        };
+        config.detector.data.batch_size = 2;
+        config.detector.epochs = 1;
+        config.detector.max_steps = Some(1);
+        config
+    }
+
     #[test]
     fn the_lba_section_round_trips_through_toml() {
         let mut config = Ba2detConfig::default();
@@ -510,16 +708,9 @@ mod tests {
     fn moving_recall_is_one_for_the_ground_truth_and_zero_for_2d_only_moving_lines() {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
-        let synth = SynthConfig {
-            sequences: 1,
-            frames: 3,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        let dataset = render_and_open(&data, 1, 1, 3, 0.25).unwrap();
         let layout = RunLayout::new(dir.path().join("run"));
         write_gba_labels(&data, &layout);
-        let dataset = TrackingDataset::open(&data).unwrap();
         let s = dataset.load_sequence(&dataset.sequence_names()[0]).unwrap();
         let gt = moving_ground_truth(&s).expect("the synthetic sequence has moving cars");
         let all = moving_recall(&gt, &s.name, &s.labels);
@@ -533,25 +724,9 @@ mod tests {
     fn the_stage_writes_a_label_set_and_metrics_and_a_second_run_reuses_them() {
         let dir = tempfile::tempdir().unwrap();
         let (data, run) = (dir.path().join("data"), dir.path().join("run"));
-        let synth = SynthConfig {
-            sequences: 2,
-            frames: 4,
-            scale: 0.25,
-            ..SynthConfig::default()
-        };
-        generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        render_and_open(&data, 1, 2, 4, 0.25).unwrap();
         let layout = RunLayout::new(&run);
-        let mut config = Ba2detConfig::default();
-        config.detector.model = DetectorConfig {
-            input_width: 128,
-            input_height: 64,
-            neck_channels: 16,
-            head_channels: 16,
-            ..DetectorConfig::default()
-        };
-        config.detector.data.batch_size = 2;
-        config.detector.epochs = 1;
-        config.detector.max_steps = Some(1);
+        let mut config = tiny_config();
         let options = StageOptions::default();
         let device = Device::default();
 
@@ -580,6 +755,15 @@ mod tests {
         );
         assert!(first.sequences[0].moving_recall.is_some(), "{first}");
         assert!(run.join("lba").join(LBA_METRICS_FILE).is_file());
+        let provenance: LbaSequenceProvenance =
+            read_json(&RunLayout::provenance_file(&layout.lba_labels(), name)).unwrap();
+        let c = provenance.counts;
+        assert_eq!(
+            (provenance.labels, c.gba + c.tracking),
+            (labels.len(), first.sequences[0].merged_3d),
+            "{c:?}"
+        );
+        assert_eq!(c.gba, first.sequences[0].gba_3d, "{c:?}");
 
         let second = run_lba(&run, &data, &config, &device, &options).unwrap();
         assert!(second.detector_reused && second.sequences_reused == 1, "{second}");
@@ -590,5 +774,124 @@ mod tests {
         let third = run_lba(&run, &data, &config, &device, &options).unwrap();
         assert!(!third.detector_reused && third.sequences_reused == 0, "{third}");
         assert_eq!(third.training.as_ref().map(|t| t.steps), Some(2), "{third}");
+    }
+
+    /// The finished detector is reused only while the GBA labels it trained on are unchanged: new GBA labels
+    /// under the same config train it again from scratch and refine every video again.
+    #[test]
+    fn changed_gba_labels_retrain_the_finished_detector_under_the_same_config() {
+        let dir = tempfile::tempdir().unwrap();
+        let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+        render_and_open(&data, 1, 2, 4, 0.25).unwrap();
+        let layout = RunLayout::new(&run);
+        let config = tiny_config();
+        let (device, options) = (Device::default(), StageOptions::default());
+        write_gba_labels(&data, &layout);
+        let first = run_lba(&run, &data, &config, &device, &options).unwrap();
+        assert!(!first.detector_reused, "{first}");
+        let again = run_lba(&run, &data, &config, &device, &options).unwrap();
+        assert!(again.detector_reused && again.sequences_reused == 1, "{again}");
+
+        // The GBA stage ran again and one track lost its labels.
+        let name = &first.sequences[0].sequence;
+        let (labels, heading) = read_label_set(&layout.gba_labels(), name).unwrap();
+        let dropped = labels[0].track_id;
+        let kept: Vec<TrackedObject> = labels.into_iter().filter(|l| l.track_id != dropped).collect();
+        write_label_set(&layout.gba_labels(), name, &kept, &heading.modulo_pi_tracks).unwrap();
+        let changed = run_lba(&run, &data, &config, &device, &options).unwrap();
+        assert!(
+            !changed.detector_reused && changed.sequences_reused == 0,
+            "{changed}"
+        );
+        // Started over and took its step (resuming the finished checkpoint would take none).
+        let training = changed.training.as_ref().unwrap();
+        assert!(
+            training.steps == 1 && training.steps_per_second > 0.0,
+            "{training:?}"
+        );
+        assert_eq!(changed.sequences[0].labels, kept.len(), "{changed}");
+        let last = run_lba(&run, &data, &config, &device, &options).unwrap();
+        assert!(last.detector_reused, "{last}");
+    }
+
+    /// Base: the ground truth with the moving cars 2D-only; merged: the ground truth, as if tracking had filled
+    /// every moving car with a moving box and one static track with a modulo-π box.
+    #[test]
+    fn provenance_names_the_gba_and_the_tracked_lines_and_the_moving_tracks() {
+        let dir = tempfile::tempdir().unwrap();
+        let dataset = render_and_open(&dir.path().join("data"), 1, 1, 3, 0.25).unwrap();
+        let s = dataset.load_sequence("0000").unwrap();
+        let meta = s.meta.clone().unwrap();
+        let is_moving = |l: &TrackedObject| meta.is_moving(l.track_id) == Some(true);
+        let mut base = s.labels.clone();
+        let static_track = s
+            .labels
+            .iter()
+            .find(|l| l.object.has_3d() && !is_moving(l) && l.object.class != ObjectClass::DontCare)
+            .unwrap()
+            .track_id;
+        for l in base
+            .iter_mut()
+            .filter(|l| is_moving(l) || l.track_id == static_track)
+        {
+            l.object = KittiObject::new_2d(l.object.class.clone(), l.object.bbox);
+        }
+        let merged = s.labels.clone();
+        let tracked_modulo_pi = BTreeSet::from([static_track]);
+        let p = lba_provenance(
+            "0000",
+            &base,
+            &merged,
+            &BTreeSet::new(),
+            &tracked_modulo_pi,
+            false,
+            MergePolicy::FillMissing,
+        );
+        let cared = |l: &&TrackedObject| l.object.class != ObjectClass::DontCare;
+        let moving_3d = merged
+            .iter()
+            .filter(cared)
+            .filter(|l| l.object.has_3d() && is_moving(l))
+            .count();
+        let static_lines = merged.iter().filter(|l| l.track_id == static_track).count();
+        assert!(moving_3d > 0, "the synthetic sequence has moving cars");
+        assert_eq!(p.labels, merged.len());
+        assert_eq!(
+            (p.counts.tracking, p.counts.tracking_moving),
+            (moving_3d + static_lines, moving_3d),
+            "{:?}",
+            p.counts
+        );
+        assert_eq!(
+            p.counts.gba + p.counts.tracking + p.counts.two_d_only,
+            merged.iter().filter(cared).count(),
+            "{:?}",
+            p.counts
+        );
+        assert_eq!(p.counts.gba, count_3d(&base), "{:?}", p.counts);
+        let track = p.tracks.iter().find(|t| t.track_id == static_track).unwrap();
+        assert_eq!(
+            (track.moving, track.tracking_frames.len()),
+            (Some(false), static_lines)
+        );
+        for t in &p.tracks {
+            let tracked = !t.tracking_frames.is_empty();
+            assert_eq!(t.moving.is_some(), tracked, "{t:?}");
+            if t.moving == Some(true) {
+                assert_eq!(meta.is_moving(t.track_id), Some(true), "{t:?}");
+            }
+        }
+        // Copied ground truth is ground truth, whatever the tracker thought.
+        let gt = lba_provenance(
+            "0000",
+            &merged,
+            &merged,
+            &BTreeSet::new(),
+            &BTreeSet::new(),
+            true,
+            MergePolicy::FillMissing,
+        );
+        assert_eq!(gt.counts.ground_truth, count_3d(&merged), "{:?}", gt.counts);
+        assert_eq!(gt.counts.gba + gt.counts.tracking, 0, "{:?}", gt.counts);
     }
 }

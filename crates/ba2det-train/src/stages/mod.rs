@@ -5,6 +5,7 @@
 //! Every stage reads the one [`Ba2detConfig`] and writes under the run folder laid out by [`RunLayout`], so a
 //! killed run resumes from the artefacts already there.
 
+pub(crate) mod fingerprint;
 pub mod gba;
 pub mod lba;
 pub mod retrain;
@@ -15,6 +16,7 @@ use ba2det_geom::sfm::SfmConfig;
 use ba2det_pipeline::pseudo::PseudoConfig;
 use serde::{Deserialize, Serialize};
 
+use crate::dataset::split_sequences;
 use crate::{TrainError, TrainingConfig};
 
 pub use gba::{GbaConfig, GbaSummary, run_gba};
@@ -214,6 +216,30 @@ pub fn gt_sequences(train: &[String], gt_fraction: f64) -> Vec<String> {
     names
 }
 
+/// The training sequences of a stage and the detector training config with that split written out.
+///
+/// `available` are the dataset's sequence names; `detector.data` picks the training and validation sequences
+/// as [`split_sequences`] says. The returned config names both lists explicitly: naming only the training
+/// sequences would leave its validation split empty. The `lba` and `retrain` stages both train on this split,
+/// so the sequences they pseudo-label are exactly those their detectors train on.
+///
+/// # Errors
+/// [`TrainError::Selection`] when a named sequence does not exist or the training split is empty.
+pub(crate) fn detector_split(
+    available: &[String],
+    detector: &TrainingConfig,
+) -> Result<(Vec<String>, TrainingConfig), TrainError> {
+    let (train_names, val_names) = split_sequences(
+        available,
+        &detector.data.train_sequences,
+        &detector.data.val_sequences,
+    )?;
+    let mut config = detector.clone();
+    config.data.train_sequences = train_names.clone();
+    config.data.val_sequences = val_names;
+    Ok((train_names, config))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,5 +276,18 @@ mod tests {
         };
         let err = config.validate().unwrap_err();
         assert!(err.contains("1.5"), "{err}");
+    }
+
+    #[test]
+    fn the_detector_split_names_both_the_training_and_the_validation_sequences() {
+        let available = names(&["0000", "0001", "0002"]);
+        let (train, config) = detector_split(&available, &TrainingConfig::default()).unwrap();
+        assert_eq!(train, names(&["0000", "0001"]));
+        assert_eq!(config.data.train_sequences, train);
+        assert_eq!(config.data.val_sequences, names(&["0002"]));
+        let mut unknown = TrainingConfig::default();
+        unknown.data.val_sequences = names(&["0009"]);
+        let err = detector_split(&available, &unknown).unwrap_err().to_string();
+        assert!(err.contains("0009"), "{err}");
     }
 }

@@ -32,8 +32,7 @@ use ba2det_pipeline::lba::{LbaConfig, MergePolicy, merge_labels, refine_sequence
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
-use super::{Ba2detConfig, RunLayout, StageOptions, gt_sequences};
-use crate::dataset::split_sequences;
+use super::{Ba2detConfig, RunLayout, StageOptions, detector_split, gt_sequences};
 use crate::relabel::detect_sequence;
 use crate::training::{FINAL_MODEL_DIR, LabelSource, SUMMARY_FILE, TrainOptions, train_detector};
 use crate::{Predictor, TrainError, TrainSummary, ValidationMetrics};
@@ -338,19 +337,11 @@ pub fn run_retrain(
 ) -> Result<RetrainSummary, TrainError> {
     let layout = RunLayout::new(run);
     let dataset = TrackingDataset::open(data)?;
-    let (train_names, val_names) = split_sequences(
-        &dataset.sequence_names(),
-        &config.detector.data.train_sequences,
-        &config.detector.data.val_sequences,
-    )?;
+    let (train_names, mut detector_config) = detector_split(&dataset.sequence_names(), &config.detector)?;
     let gt_names = gt_sequences(&train_names, config.gt_fraction);
-    let mut detector_config = config.detector.clone();
     if let Some(epochs) = config.retrain.epochs {
         detector_config.epochs = epochs;
     }
-    detector_config.data.train_sequences = train_names.clone();
-    // Naming only the training sequences would leave the validation split empty.
-    detector_config.data.val_sequences = val_names;
     let mut unfiltered = config.retrain.refine.clone();
     unfiltered.drop_last_m = 0.0;
 
@@ -511,13 +502,7 @@ mod tests {
     /// training GT as `RUN/pseudo-lba`.
     fn tiny_run(dir: &Path) -> (PathBuf, PathBuf, Ba2detConfig) {
         let data = dir.join("data");
-        let synth = ba2det_data::synth::SynthConfig {
-            sequences: 3,
-            frames: 3,
-            scale: 0.25,
-            ..ba2det_data::synth::SynthConfig::default()
-        };
-        ba2det_data::synth::generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        ba2det_data::synth::render_and_open(&data, 1, 3, 3, 0.25).unwrap();
         let mut config = Ba2detConfig::default();
         config.detector.model = ba2det_model::DetectorConfig {
             input_width: 128,
@@ -588,13 +573,7 @@ mod tests {
     fn a_missing_lba_detector_is_named() {
         let dir = tempfile::tempdir().unwrap();
         let data = dir.path().join("data");
-        let synth = ba2det_data::synth::SynthConfig {
-            sequences: 2,
-            frames: 2,
-            scale: 0.2,
-            ..ba2det_data::synth::SynthConfig::default()
-        };
-        ba2det_data::synth::generate_dataset(&synth, &data, &mut |_| {}).unwrap();
+        ba2det_data::synth::render_and_open(&data, 1, 2, 2, 0.2).unwrap();
         let run = dir.path().join("run");
         let err = run_retrain(
             &run,

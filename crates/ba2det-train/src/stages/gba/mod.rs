@@ -11,6 +11,8 @@
 //! No 3D ground truth is read for the pseudo-labelled sequences (it is drawn in the pictures only). Moving
 //! objects and objects without a usable cluster stay 2D-only. With fewer complete objects than
 //! [`GbaConfig::min_complete_objects`] the learner is not trained and `RUN/pseudo` gets the box-fit labels.
+//! A G_θ checkpoint in `RUN/gba` is reused only while the fingerprint of its inputs (config, reconstructions,
+//! box-fit labels, as 64-bit FNV-1a) is the one recorded with it.
 //!
 //! Split into the object evidence and its encoding ([`evidence`]), the training samples ([`occlusion`]),
 //! the learner's training and prediction ([`learner`]) and the stage driver (this file and [`output`]).
@@ -45,6 +47,7 @@ use self::occlusion::OcclusionConfig;
 use self::output::{
     ProvenanceCounts, write_boxfit_set, write_final_set, write_ground_truth_set, write_two_d_set,
 };
+use super::fingerprint::{FINGERPRINT_FILE, Fingerprint, forget, record, recorded};
 use super::{Ba2detConfig, RunLayout, StageOptions, gt_sequences};
 use crate::TrainError;
 use crate::dataset::split_sequences;
@@ -89,6 +92,11 @@ pub struct GbaConfig {
     pub min_points: usize,
     /// G_θ boxes with a lower confidence are not written (the object stays as box fit left it).
     pub min_confidence: f64,
+    /// G_θ boxes whose projections agree less than this with the object's 2D boxes (trimmed mean 2D IoU,
+    /// [`ba2det_geom::boxfit::box_agreement`]) are not written either; 0 switches the check off. The network's
+    /// confidence is learned on degraded copies of the training objects themselves and passes nearly every
+    /// box; the 2D boxes are independent evidence.
+    pub min_agreement: f64,
     /// A prediction counts as right, for the confidence target, at this BEV IoU with its target.
     pub correct_iou: f64,
     /// Seed of the sample generation.
@@ -114,6 +122,7 @@ impl Default for GbaConfig {
             min_complete_objects: 5,
             min_points: 8,
             min_confidence: 0.5,
+            min_agreement: 0.6,
             correct_iou: 0.5,
             seed: 7,
         }
@@ -126,7 +135,7 @@ impl Default for GbaConfig {
 pub enum LearnerStatus {
     /// Trained in this invocation.
     Trained,
-    /// Loaded from `RUN/gba` (a resumed run).
+    /// Loaded from `RUN/gba` (a resumed run whose reconstructions, box fits and config are unchanged).
     Cached,
     /// [`GbaMode::BoxFitOnly`] (or not run yet).
     #[default]
@@ -394,9 +403,40 @@ pub fn complete_sequence(
         device,
     )?;
     for ((i, _), p) in asked.iter().zip(predicted) {
-        out[*i] = p.filter(|p| p.confidence >= config.min_confidence);
+        out[*i] =
+            p.filter(|p| p.confidence >= config.min_confidence && agrees(sequence, *i, p, boxfit, config));
     }
     Ok((out, asked.len()))
+}
+
+/// Whether G_θ's box for object `index` agrees with the object's 2D boxes: the trimmed mean 2D IoU of its
+/// projections ([`ba2det_geom::boxfit::box_agreement`]) reaches [`GbaConfig::min_agreement`]. Objects with too
+/// few untruncated frames to score pass on their confidence alone.
+fn agrees(
+    sequence: &LabelledSequence,
+    index: usize,
+    learned: &LearnedBox,
+    boxfit: &ba2det_geom::boxfit::BoxFitConfig,
+    config: &GbaConfig,
+) -> bool {
+    if config.min_agreement <= 0.0 {
+        return true;
+    }
+    let Some(object) = sequence.result.objects.get(index) else {
+        return false;
+    };
+    let annotated = object.boxes.iter().filter_map(|b| {
+        let label = sequence.frames.get(b.frame)?.labels.get(b.box_index)?;
+        Some((b.frame, label.object.bbox))
+    });
+    ba2det_geom::boxfit::box_agreement(
+        &learned.box_in_world,
+        &sequence.reconstruction,
+        annotated,
+        &boxfit.agreement,
+    )
+    .trimmed_mean_iou
+    .is_none_or(|a| a >= config.min_agreement)
 }
 
 /// The sequence's reconstruction: the cached `reconstruction.json` unless `fresh`, else SfM with the dataset's
@@ -450,6 +490,33 @@ fn reconstruction(
         return Ok((Err(reason), false));
     }
     Ok((Ok(read_json(&cached)?), false))
+}
+
+/// The fingerprint of what G_θ trains on: the `gba` and `pseudo` config sections and, per pseudo-labelled
+/// sequence in name order, its reconstruction (`RUN/reconstruction/SSSS/reconstruction.json`) and its box-fit
+/// labels and provenance (`RUN/pseudo-boxfit`), from which the complete objects are drawn. A cached G_θ is
+/// reused only under the same fingerprint, so recomputed reconstructions or box fits retrain it.
+///
+/// # Errors
+/// [`TrainError::Output`] naming a file that exists but cannot be read.
+fn learner_inputs(
+    layout: &RunLayout,
+    labelled: &[LabelledSequence],
+    config: &Ba2detConfig,
+) -> Result<String, TrainError> {
+    let mut fingerprint = Fingerprint::new();
+    fingerprint.json(&config.gba)?.json(&config.pseudo)?;
+    let mut names: Vec<&str> = labelled.iter().map(|s| s.name.as_str()).collect();
+    names.sort_unstable();
+    let boxfit = layout.boxfit_labels();
+    for name in names {
+        fingerprint
+            .bytes(name.as_bytes())
+            .file(&layout.reconstruction_dir(name).join("reconstruction.json"))?
+            .file(&RunLayout::label_file(&boxfit, name))?
+            .file(&RunLayout::provenance_file(&boxfit, name))?;
+    }
+    Ok(fingerprint.hex())
 }
 
 /// The modulo-π track ids of a box-fit result: every object whose label lines carry a fitted box.
@@ -586,12 +653,18 @@ pub fn run_gba(
             let dir = layout.gba_dir();
             let training_file = dir.join(TRAINING_FILE);
             let cached = dir.join(ba2det_model::gba_learner::checkpoint::GBA_CONFIG_FILE);
-            if !options.fresh && cached.is_file() {
+            let fingerprint_file = dir.join(FINGERPRINT_FILE);
+            let inputs = learner_inputs(&layout, &labelled, config)?;
+            if !options.fresh
+                && cached.is_file()
+                && recorded(&fingerprint_file).as_deref() == Some(inputs.as_str())
+            {
                 let loaded = load_gba_checkpoint(&dir, device)?;
                 summary.learner = LearnerStatus::Cached;
                 summary.training = read_json(&training_file).ok();
                 Some(loaded)
             } else {
+                forget(&fingerprint_file)?;
                 let objects = complete_objects(&labelled, &config.gba.class);
                 if objects.len() < config.gba.min_complete_objects {
                     tracing::warn!(
@@ -616,6 +689,8 @@ pub fn run_gba(
                     )?;
                     save_gba_checkpoint(&dir, &model, &model_config)?;
                     write_json_atomic(&training_file, &report)?;
+                    // Last: the fingerprint marks a checkpoint finished on these inputs.
+                    record(&fingerprint_file, &inputs)?;
                     summary.learner = LearnerStatus::Trained;
                     summary.training = Some(report);
                     Some((model, model_config))

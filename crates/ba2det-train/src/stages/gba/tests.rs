@@ -63,6 +63,7 @@ fn the_learner_completes_held_out_synthetic_objects_at_least_as_well_as_the_fit_
     let (scene, held_out) = synthetic_sequence(33, &pseudo);
     let all = GbaConfig {
         min_confidence: 0.0,
+        min_agreement: 0.0,
         ..config.clone()
     };
     let (learned, asked) =
@@ -153,13 +154,7 @@ fn with_learned_boxes_puts_the_g_theta_box_in_every_line_of_the_object() {
 }
 
 fn tiny_dataset(dir: &Path, sequences: usize) {
-    let synth = ba2det_data::synth::SynthConfig {
-        sequences,
-        frames: 8,
-        scale: 0.5,
-        ..Default::default()
-    };
-    ba2det_data::synth::generate_dataset(&synth, dir, &mut |_| {}).unwrap();
+    ba2det_data::synth::render_and_open(dir, 1, sequences, 8, 0.5).unwrap();
 }
 
 #[test]
@@ -238,4 +233,50 @@ fn semi_supervised_sequences_get_their_ground_truth_and_no_reconstruction() {
     assert_eq!(labels.len(), truth.len());
     assert!(heading.modulo_pi_tracks.is_empty());
     assert!(summary.final_counts.ground_truth > 0, "{summary}");
+}
+
+/// The cached G_θ is reused only while what it trained on is unchanged: dropping one line of the dataset's 2D
+/// labels changes the box fits under the same config, and the stage trains G_θ again.
+#[test]
+fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    tiny_dataset(&data, 2);
+    let run = dir.path().join("run");
+    let mut config = Ba2detConfig {
+        gba: GbaConfig {
+            min_complete_objects: 1,
+            samples_per_object: 1,
+            epochs: 1,
+            max_steps: Some(1),
+            ..GbaConfig::default()
+        },
+        ..Ba2detConfig::default()
+    };
+    // Every fitted box counts as complete: 8 tiny frames see no car from 30° of directions.
+    config.pseudo.boxfit.completeness = ba2det_geom::boxfit::CompletenessConfig {
+        min_view_span_deg: 0.0,
+        min_points: 0,
+        min_extent_fraction: 0.0,
+        min_agreement: 0.0,
+    };
+    let (device, options) = (Device::default(), StageOptions::default());
+    let first = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(first.learner, LearnerStatus::Trained, "{first}");
+    let again = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(again.learner, LearnerStatus::Cached, "{again}");
+
+    let labels = data.join("label_02").join("0000.txt");
+    let text = std::fs::read_to_string(&labels).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    std::fs::write(&labels, lines[..lines.len() - 1].join("\n") + "\n").unwrap();
+    let changed = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(
+        changed.cached_reconstructions,
+        vec!["0000".to_string()],
+        "{changed}"
+    );
+    assert_eq!(changed.learner, LearnerStatus::Trained, "{changed}");
+    let last = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(last.learner, LearnerStatus::Cached, "{last}");
 }
