@@ -3,8 +3,12 @@
 //!
 //! ```text
 //! cargo run --release -p ba2det-train --example gba_ablation -- [--frames=N] [--sequences=S] [seeds…]
-//!     [--min-agreement=A] [--rendered-only]
+//!     [--min-agreement=A] [--complete-agreement=A] [--legacy] [--no-select] [--no-refine-learned] [--rendered-only]
 //! ```
+//! `--complete-agreement` overrides the completeness gate of box fitting (`CompletenessConfig::min_agreement`);
+//! `--legacy` restores the settings from before the 2D-agreement checks (no face refinement, no agreement
+//! gates, completeness at 30° / 30 points / 80 % extent); `--no-select` keeps the fitted boxes of incomplete objects out of the choice (`GbaConfig::select_by_agreement`),
+//! `--no-refine-learned` leaves G_θ's boxes unrefined (`GbaConfig::refine_learned`).
 //! `--min-agreement` overrides the G_θ gate on the 2D agreement (`GbaConfig::min_agreement`, 0 off);
 //! `--rendered-only` skips the reconstruction-level measurement.
 //! Two measurements per seed:
@@ -84,6 +88,30 @@ fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f6
     config.detector.data.train_sequences = names.clone();
     if let Some(a) = min_agreement {
         config.gba.min_agreement = a;
+    }
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(a) = args
+        .iter()
+        .find_map(|a| a.strip_prefix("--complete-agreement="))
+        .and_then(|v| v.parse().ok())
+    {
+        config.pseudo.boxfit.completeness.min_agreement = a;
+    }
+    if args.iter().any(|a| a == "--legacy") {
+        // The settings before the 2D-agreement checks: no refinement, no gates, the old completeness limits.
+        let boxfit = &mut config.pseudo.boxfit;
+        boxfit.refine.enabled = false;
+        boxfit.completeness.min_agreement = 0.0;
+        boxfit.completeness.min_view_span_deg = 30.0;
+        boxfit.completeness.min_points = 30;
+        boxfit.completeness.min_extent_fraction = 0.8;
+        config.gba.min_agreement = 0.0;
+    }
+    if args.iter().any(|a| a == "--no-select") {
+        config.gba.select_by_agreement = false;
+    }
+    if args.iter().any(|a| a == "--no-refine-learned") {
+        config.gba.refine_learned = false;
     }
     let options = StageOptions {
         fresh: true,

@@ -251,13 +251,29 @@ pub fn train_learner(
     Ok((model.valid(), model_config, report))
 }
 
-/// A G_θ box for one object: world frame, with its confidence.
+/// Where a completed object's box comes from.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum CompletionSource {
+    /// G_θ's prediction (possibly with its faces refined against the 2D boxes).
+    #[default]
+    Learner,
+    /// The object's own prior-completed box fit, which agreed better with the 2D boxes than G_θ's box.
+    BoxFit,
+}
+
+/// A completed object's box: world frame, with G_θ's confidence and its agreement with the 2D boxes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LearnedBox {
-    /// The predicted box, world frame (yaw known modulo π).
+    /// The box, world frame (yaw known modulo π).
     pub box_in_world: Box3d,
     /// The network's confidence, 0–1.
     pub confidence: f64,
+    /// Trimmed mean 2D IoU of the box's projections with the object's 2D boxes, when it was scored.
+    #[serde(default)]
+    pub agreement: Option<f64>,
+    /// G_θ's box or the box fit.
+    #[serde(default)]
+    pub source: CompletionSource,
 }
 
 /// Predicts the boxes of `objects` (evidence with its ground plane and camera); `None` where the evidence has
@@ -298,6 +314,8 @@ pub fn predict_boxes(
             *slot = Some(LearnedBox {
                 box_in_world: box_in_world(&p.box_in_reference, reference),
                 confidence: p.confidence,
+                agreement: None,
+                source: CompletionSource::Learner,
             });
         }
     }

@@ -42,7 +42,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
 use self::evidence::ObjectEvidence;
-use self::learner::{CompleteObject, LearnedBox, TrainReport, predict_boxes, train_learner};
+use self::learner::{
+    CompleteObject, CompletionSource, LearnedBox, TrainReport, predict_boxes, train_learner,
+};
 use self::occlusion::OcclusionConfig;
 use self::output::{
     ProvenanceCounts, write_boxfit_set, write_final_set, write_ground_truth_set, write_two_d_set,
@@ -97,6 +99,12 @@ pub struct GbaConfig {
     /// confidence is learned on degraded copies of the training objects themselves and passes nearly every
     /// box; the 2D boxes are independent evidence.
     pub min_agreement: f64,
+    /// G_θ's box has its side faces refined against the 2D boxes, as box fitting refines its own
+    /// ([`ba2det_geom::boxfit::refine_to_boxes`]).
+    pub refine_learned: bool,
+    /// An incomplete object's fitted box (prior-completed, refined) competes with G_θ's on the agreement with
+    /// the 2D boxes; the better one is written.
+    pub select_by_agreement: bool,
     /// A prediction counts as right, for the confidence target, at this BEV IoU with its target.
     pub correct_iou: f64,
     /// Seed of the sample generation.
@@ -123,6 +131,8 @@ impl Default for GbaConfig {
             min_points: 8,
             min_confidence: 0.5,
             min_agreement: 0.6,
+            refine_learned: true,
+            select_by_agreement: true,
             correct_iou: 0.5,
             seed: 7,
         }
@@ -403,40 +413,102 @@ pub fn complete_sequence(
         device,
     )?;
     for ((i, _), p) in asked.iter().zip(predicted) {
-        out[*i] =
-            p.filter(|p| p.confidence >= config.min_confidence && agrees(sequence, *i, p, boxfit, config));
+        out[*i] = choose_box(sequence, *i, p, boxfit, config);
     }
     Ok((out, asked.len()))
 }
 
-/// Whether G_θ's box for object `index` agrees with the object's 2D boxes: the trimmed mean 2D IoU of its
-/// projections ([`ba2det_geom::boxfit::box_agreement`]) reaches [`GbaConfig::min_agreement`]. Objects with too
-/// few untruncated frames to score pass on their confidence alone.
-fn agrees(
+/// The box written for object `index`, chosen with the 2D boxes as the judge.
+///
+/// Candidates: G_θ's box when its confidence reaches [`GbaConfig::min_confidence`] (its side faces refined
+/// against the 2D boxes, as box fitting does, when [`GbaConfig::refine_learned`] and the object was seen over
+/// the refinement's view span), and, with [`GbaConfig::select_by_agreement`], the object's own fitted box when
+/// box fitting gave one. The candidate agreeing best with the object's 2D boxes (trimmed mean 2D IoU of its
+/// projections, [`ba2det_geom::boxfit::box_agreement`]) wins when it reaches [`GbaConfig::min_agreement`].
+/// Objects with too few untruncated frames to score keep G_θ's box on its confidence alone; with
+/// `min_agreement` 0 G_θ's confident box is taken as it is.
+fn choose_box(
     sequence: &LabelledSequence,
     index: usize,
-    learned: &LearnedBox,
+    learned: Option<LearnedBox>,
     boxfit: &ba2det_geom::boxfit::BoxFitConfig,
     config: &GbaConfig,
-) -> bool {
+) -> Option<LearnedBox> {
+    let confident = learned.filter(|l| l.confidence >= config.min_confidence);
     if config.min_agreement <= 0.0 {
-        return true;
+        return confident;
     }
-    let Some(object) = sequence.result.objects.get(index) else {
-        return false;
+    let object = sequence.result.objects.get(index)?;
+    let record = sequence.result.provenance.objects.get(index)?;
+    let annotated: Vec<(usize, Box2d)> = object
+        .boxes
+        .iter()
+        .filter_map(|b| {
+            let label = sequence.frames.get(b.frame)?.labels.get(b.box_index)?;
+            Some((b.frame, label.object.bbox))
+        })
+        .collect();
+    let reconstruction = &sequence.reconstruction;
+    let agreement = |b: &ba2det_geom::Box3d| {
+        ba2det_geom::boxfit::box_agreement(b, reconstruction, annotated.iter().copied(), &boxfit.agreement)
+            .trimmed_mean_iou
     };
-    let annotated = object.boxes.iter().filter_map(|b| {
-        let label = sequence.frames.get(b.frame)?.labels.get(b.box_index)?;
-        Some((b.frame, label.object.bbox))
-    });
-    ba2det_geom::boxfit::box_agreement(
-        &learned.box_in_world,
-        &sequence.reconstruction,
-        annotated,
-        &boxfit.agreement,
-    )
-    .trimmed_mean_iou
-    .is_none_or(|a| a >= config.min_agreement)
+    let mut candidates: Vec<(LearnedBox, Option<f64>)> = Vec::new();
+    if let Some(mut l) = confident {
+        let span_deg = record.view_span_deg.unwrap_or(0.0);
+        if config.refine_learned && boxfit.refine.enabled && span_deg >= boxfit.refine.min_view_span_deg {
+            let points: Vec<nalgebra::Point3<f64>> = object
+                .points
+                .iter()
+                .map(|&p| reconstruction.points[p].position_in_world)
+                .collect();
+            if let Some(prior) = boxfit.priors.get(&record.class)
+                && let Some((refined, _)) = ba2det_geom::boxfit::refine_to_boxes(
+                    &l.box_in_world,
+                    reconstruction,
+                    annotated.iter().copied(),
+                    &points,
+                    (
+                        (prior.min.length, prior.max.length.max(prior.min.length)),
+                        (prior.min.width, prior.max.width.max(prior.min.width)),
+                    ),
+                    &boxfit.agreement,
+                    &boxfit.refine,
+                )
+            {
+                l.box_in_world = refined;
+            }
+        }
+        let a = agreement(&l.box_in_world);
+        l.agreement = a;
+        candidates.push((l, a));
+    }
+    if config.select_by_agreement
+        && record.provenance == Provenance::Incomplete
+        && let Some(fitted) = record.box_in_world
+    {
+        let a = agreement(&fitted);
+        if a.is_some() {
+            candidates.push((
+                LearnedBox {
+                    box_in_world: fitted,
+                    confidence: confident.map_or(0.0, |l| l.confidence),
+                    agreement: a,
+                    source: CompletionSource::BoxFit,
+                },
+                a,
+            ));
+        }
+    }
+    let best = candidates
+        .iter()
+        .filter(|(_, a)| a.is_some())
+        .max_by(|x, y| x.1.unwrap_or(0.0).total_cmp(&y.1.unwrap_or(0.0)));
+    match best {
+        Some((l, Some(a))) => (*a >= config.min_agreement).then_some(*l),
+        // Nothing could be scored: G_θ's confident box stands on its confidence.
+        _ => candidates.first().map(|(l, _)| *l),
+    }
 }
 
 /// The sequence's reconstruction: the cached `reconstruction.json` unless `fresh`, else SfM with the dataset's

@@ -121,6 +121,8 @@ fn with_learned_boxes_puts_the_g_theta_box_in_every_line_of_the_object() {
     learned[target] = Some(LearnedBox {
         box_in_world: fake,
         confidence: 0.9,
+        agreement: None,
+        source: super::learner::CompletionSource::Learner,
     });
     let (result, written, modulo_pi) = output::with_learned_boxes(&sequence, &learned, false);
     let track = records[target].track_id;
@@ -279,4 +281,85 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
     assert_eq!(changed.learner, LearnerStatus::Trained, "{changed}");
     let last = run_gba(&run, &data, &config, &device, &options).unwrap();
     assert_eq!(last.learner, LearnerStatus::Cached, "{last}");
+}
+
+#[test]
+fn the_2d_boxes_choose_between_g_theta_and_the_box_fit() {
+    let pseudo = PseudoConfig::default();
+    let (scene, sequence) = synthetic_sequence(34, &pseudo);
+    let config = GbaConfig::default();
+    let records = &sequence.result.provenance.objects;
+    // An incomplete static car with its hidden true box.
+    let (index, truth) = records
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.provenance == Provenance::Incomplete)
+        .find_map(|(i, r)| {
+            let o = scene
+                .objects
+                .iter()
+                .find(|o| !o.moving && r.label_track_ids.contains(&o.track_id))?;
+            let object = &sequence.result.objects[i];
+            let annotated = object
+                .boxes
+                .iter()
+                .map(|b| (b.frame, sequence.frames[b.frame].labels[b.box_index].object.bbox));
+            let scored = ba2det_geom::boxfit::box_agreement(
+                &o.boxes_in_world[0],
+                &sequence.reconstruction,
+                annotated,
+                &pseudo.boxfit.agreement,
+            );
+            scored.median_iou.is_some().then_some((i, o.boxes_in_world[0]))
+        })
+        .expect("an incomplete static car seen untruncated in enough frames");
+    use super::learner::CompletionSource;
+    let offer = |b: ba2det_geom::Box3d, confidence: f64| {
+        Some(LearnedBox {
+            box_in_world: b,
+            confidence,
+            agreement: None,
+            source: CompletionSource::Learner,
+        })
+    };
+    let boxfit = &pseudo.boxfit;
+
+    // The true box wins and is scored.
+    let chosen = choose_box(&sequence, index, offer(truth, 0.9), boxfit, &config).expect("a box");
+    assert_eq!(chosen.source, CompletionSource::Learner);
+    let a = chosen.agreement.expect("scored");
+    assert!(a >= config.min_agreement, "agreement of the true box {a:.3}");
+
+    // A confident box 4 m off loses: to the fit when the fit agrees well enough, else nothing is written.
+    let off = ba2det_geom::Box3d {
+        bottom_center: truth.bottom_center + nalgebra::Vector3::new(4.0, 0.0, 0.0),
+        ..truth
+    };
+    let chosen = choose_box(&sequence, index, offer(off, 0.9), boxfit, &config);
+    assert!(
+        chosen.is_none_or(|c| c.source == CompletionSource::BoxFit && c.box_in_world != off),
+        "{chosen:?}"
+    );
+    // Without the fit as a competitor, the misplaced box is dropped; with the gate off it is taken as it is.
+    let no_select = GbaConfig {
+        select_by_agreement: false,
+        ..config.clone()
+    };
+    assert_eq!(
+        choose_box(&sequence, index, offer(off, 0.9), boxfit, &no_select),
+        None
+    );
+    let gate_off = GbaConfig {
+        min_agreement: 0.0,
+        ..config.clone()
+    };
+    let taken = choose_box(&sequence, index, offer(off, 0.9), boxfit, &gate_off).expect("a box");
+    assert_eq!(taken.box_in_world, off);
+
+    // An unconfident G_θ box is never written as G_θ's.
+    let chosen = choose_box(&sequence, index, offer(truth, 0.1), boxfit, &config);
+    assert!(
+        chosen.is_none_or(|c| c.source == CompletionSource::BoxFit),
+        "{chosen:?}"
+    );
 }
