@@ -59,7 +59,14 @@ impl<To, From> Pose<To, From> {
     }
 
     /// Wraps an isometry that maps `From` coordinates to `To` coordinates.
+    ///
+    /// The rotation quaternion is re-normalised: products and inverses of quaternions a rounding error off unit
+    /// length, or `from_rotation_matrix` of a slightly non-orthonormal matrix, let the norm drift, and chained
+    /// compositions (the SfM's constant-velocity prediction over 1000 frames) compound that drift exponentially
+    /// into visibly non-rigid "rotations".
     pub fn from_isometry(iso: Isometry3<f64>) -> Self {
+        let mut iso = iso;
+        iso.rotation = UnitQuaternion::new_normalize(iso.rotation.into_inner());
         Self {
             iso,
             _frames: PhantomData,
@@ -354,6 +361,29 @@ mod tests {
             moved.translation() - pose.translation(),
             Vector3::new(0.1, 0.0, 0.0),
             epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn a_thousand_chained_constant_velocity_predictions_stay_rigid() {
+        // The SfM predicts frame f as (f−1 from f−2) · (f−1); a quaternion a little off unit length used to grow
+        // exponentially along such a chain.
+        let off_unit = nalgebra::Quaternion::new(1.0 + 1e-9, 0.01, 0.02, 0.003);
+        let mut previous = CameraFromWorld::identity();
+        let mut current = CameraFromWorld::from_isometry(Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, -1.0),
+            UnitQuaternion::new_unchecked(off_unit),
+        ));
+        for _ in 0..1000 {
+            let delta: Pose<crate::pose::Camera, crate::pose::Camera> = current * previous.inverse();
+            previous = current;
+            current = delta * current;
+        }
+        let r = current.rotation().into_inner();
+        let err = (r * r.transpose() - Matrix3::identity()).amax();
+        assert!(
+            err < 1e-9,
+            "rotation off orthonormal by {err:e} after 1000 predictions"
         );
     }
 }

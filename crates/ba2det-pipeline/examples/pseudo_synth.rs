@@ -9,7 +9,8 @@
 //! the hidden truth, the static points per parked car and the share of points on moving cars flagged dynamic.
 //! Tuning flags: `--box-cell=PX --box-fast=T --box-eig=E` (tracker inside boxes), `--contact=R` (ground-contact
 //! ratio, 0 off), `--no-refine` (no face refinement against the 2D boxes), `--silhouette` (scale the projections by the
-//! renderer's silhouette ratio 0.966 × 0.936 before comparing), `--min-gain=G` (refinement's minimum gain), `--min-agreement=A` (completeness
+//! renderer's silhouette ratio 0.966 × 0.936 before comparing), `--min-gain=G` (refinement's minimum gain),
+//! `--keep-above=A` (boxes agreeing this well are not refined), `--min-agreement=A` (completeness
 //! gate on the 2D agreement, 0 off), `--min-span=DEG --min-points=N --min-extent=F` (the other completeness
 //! criteria), `--dump-corners=FRAME` (a PNG of the live tracks); `DIAG=1` prints every object and moving track,
 //! `DIAG_TRACK=ID` the per-box stage-1 figures and cluster points of one label track.
@@ -110,6 +111,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if args.iter().any(|a| a == "--silhouette") {
             // The renderer's cars are rounder than their boxes (`examples/box_projection_bias`).
             base.boxfit.agreement.silhouette_scale = [0.966, 0.936];
+        }
+        if let Some(v) = flag("keep-above") {
+            base.boxfit.refine.keep_above = v;
         }
         if let Some(v) = flag("min-gain") {
             base.boxfit.refine.min_gain = v;

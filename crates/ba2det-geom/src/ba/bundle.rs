@@ -1,14 +1,18 @@
 //! Sparse Levenberg–Marquardt bundle adjustment in `f64`: robust (Huber) reprojection residuals, the point
 //! blocks eliminated by the Schur complement so that only the reduced camera system (6 × free cameras) is
-//! factorised, poses optionally held fixed.
+//! factorised, poses optionally held fixed. The reduced system is stored and factorised by its envelope
+//! ([`crate::ba::envelope`]): in camera order a driving sequence's system is banded, so a 1000-frame global
+//! adjustment costs megabytes and a fraction of a second per step instead of a dense 6000 × 6000 Cholesky. Pass
+//! the poses in time order to keep the band narrow (any order is correct, only slower).
 //!
 //! Written here rather than calling kornia-3d's `bundle_adjust_schur` because that solver stores its state in
 //! `f32`; on a 60 m drive the centimetre-level trajectory accuracy we aim for is close to `f32` resolution of
 //! world coordinates (see ARCHITECTURE.md). The residual is [`crate::ba::residual`], Jacobians tested there.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Matrix6x3, Point2, Point3, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Matrix6x3, Point2, Point3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
+use crate::ba::envelope::EnvelopeMatrix;
 use crate::ba::residual::reprojection_terms;
 use crate::{CameraFromWorld, GeometryError, Intrinsics};
 
@@ -147,6 +151,20 @@ pub fn bundle_adjust(
     for (k, o) in observations.iter().enumerate() {
         by_point[o.point].push(k);
     }
+    // Envelope of the reduced camera system: free camera c couples with the free cameras that share a point.
+    let mut first_block: Vec<usize> = (0..free).collect();
+    for obs in &by_point {
+        let Some(lowest) = obs.iter().map(|&k| free_index[observations[k].pose]).min() else {
+            continue;
+        };
+        for &k in obs {
+            let c = free_index[observations[k].pose];
+            if c != usize::MAX {
+                first_block[c] = first_block[c].min(lowest);
+            }
+        }
+    }
+    let first_row: Vec<usize> = (0..6 * free).map(|r| 6 * first_block[r / 6]).collect();
 
     let (initial_cost, initial_rmse) = evaluate(intrinsics, poses, points, observations, knee);
     let mut cost = initial_cost;
@@ -179,15 +197,19 @@ pub fn bundle_adjust(
         // Try steps with increasing damping until one lowers the cost.
         loop {
             iterations += 1;
-            let mut s = DMatrix::<f64>::zeros(6 * free, 6 * free);
-            let mut rhs = DVector::<f64>::zeros(6 * free);
+            let mut s = EnvelopeMatrix::zeros(&first_row);
+            let mut rhs = vec![0.0; 6 * free];
             for c in 0..free {
                 let mut uc = u[c];
                 for d in 0..6 {
                     uc[(d, d)] += lambda * uc[(d, d)].max(1e-9) + 1e-12;
                 }
-                s.fixed_view_mut::<6, 6>(6 * c, 6 * c).copy_from(&uc);
-                rhs.fixed_rows_mut::<6>(6 * c).copy_from(&(-gc[c]));
+                for r in 0..6 {
+                    for q in 0..=r {
+                        s.add(6 * c + r, 6 * c + q, uc[(r, q)]);
+                    }
+                    rhs[6 * c + r] = -gc[c][r];
+                }
             }
             let mut v_inv = vec![None; points.len()];
             for (j, obs) in by_point.iter().enumerate() {
@@ -204,38 +226,43 @@ pub fn bundle_adjust(
                     }
                     let wa_vi = w[ka] * vi;
                     let r = wa_vi * gp[j];
-                    let mut block = rhs.fixed_rows_mut::<6>(6 * a);
-                    block += r;
+                    for d in 0..6 {
+                        rhs[6 * a + d] += r[d];
+                    }
+                    // Lower triangle only: blocks (a, b) with b < a, and the lower half of (a, a).
                     for &kb in obs {
                         let b = free_index[observations[kb].pose];
-                        if b == usize::MAX {
+                        if b == usize::MAX || b > a {
                             continue;
                         }
                         let m = wa_vi * w[kb].transpose();
-                        let mut sb = s.fixed_view_mut::<6, 6>(6 * a, 6 * b);
-                        sb -= m;
+                        for row in 0..6 {
+                            let cols = if a == b { row + 1 } else { 6 };
+                            for col in 0..cols {
+                                s.add(6 * a + row, 6 * b + col, -m[(row, col)]);
+                            }
+                        }
                     }
                 }
             }
             let dc = if free > 0 {
-                match s.cholesky() {
-                    Some(ch) => ch.solve(&rhs),
-                    None => {
-                        lambda *= 10.0;
-                        if lambda > 1e8 {
-                            break 'outer;
-                        }
-                        continue;
+                if s.factorise() {
+                    s.solve(&rhs)
+                } else {
+                    lambda *= 10.0;
+                    if lambda > 1e8 {
+                        break 'outer;
                     }
+                    continue;
                 }
             } else {
-                DVector::zeros(0)
+                Vec::new()
             };
             let mut new_poses = poses.to_vec();
             for (i, p) in new_poses.iter_mut().enumerate() {
                 let c = free_index[i];
                 if c != usize::MAX {
-                    *p = p.retract(&Vector6::from_iterator(dc.rows(6 * c, 6).iter().copied()));
+                    *p = p.retract(&Vector6::from_column_slice(&dc[6 * c..6 * c + 6]));
                 }
             }
             let mut new_points = points.to_vec();
@@ -245,7 +272,7 @@ pub fn bundle_adjust(
                 for &k in obs {
                     let c = free_index[observations[k].pose];
                     if c != usize::MAX {
-                        let d = Vector6::from_iterator(dc.rows(6 * c, 6).iter().copied());
+                        let d = Vector6::from_column_slice(&dc[6 * c..6 * c + 6]);
                         g -= w[k].transpose() * d;
                     }
                 }

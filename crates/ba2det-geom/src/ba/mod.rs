@@ -4,6 +4,7 @@
 //! All in `f64`; the pose perturbation is the left one of [`crate::Pose::retract`].
 
 pub mod bundle;
+mod envelope;
 pub mod pose;
 pub mod residual;
 

@@ -103,12 +103,20 @@ pub struct RefineConfig {
     /// projection of a box is a little larger than the silhouette of a real car, so small gains come from
     /// shrinking good boxes, large ones from moving misplaced faces.
     pub min_gain: f64,
+    /// A box that already agrees at least this well is left as it is (its faces are where the points put
+    /// them; what is left is mostly the difference between a car's silhouette and its box). The price: a box
+    /// misplaced by a metre can agree this well too (0.78 in the unit test) and is then not corrected; 1 refines
+    /// every box.
+    pub keep_above: f64,
 }
 
 impl Default for RefineConfig {
-    /// Objects seen over ≥ 30° (the completeness span), faces moving up to 1.5 m in 5 cm steps, up to 10 sweeps, 70 % of
-    /// the points kept inside: measured on synthetic seeds 201–203 with `examples/pseudo_synth` (`DIAG=1`), where
-    /// it lifts the fitted boxes at BEV IoU ≥ 0.5 from 7 to 11 of 22 and only hurts boxes seen over < 30°.
+    /// Objects seen over ≥ 30°, faces moving up to 1.5 m in 5 cm steps, up to 10 sweeps, 70 % of the points kept
+    /// inside, a gain of ≥ 0.05 needed, boxes already agreeing ≥ 0.7 left alone. Measured on the rendered
+    /// synthetic seeds 201–209 with ba2det-pipeline's `examples/pseudo_synth` (`DIAG=1` prints each object):
+    /// on 201–203 it lifts the fitted boxes at BEV IoU ≥ 0.5 from 7 to 11 of 22 and hurts only boxes seen over
+    /// < 30°; without `keep_above` it shrank good complete boxes towards the rendered cars' silhouettes (median
+    /// centre error of seed 204's complete labels 0.13 → 0.37 m).
     fn default() -> Self {
         Self {
             enabled: true,
@@ -118,6 +126,7 @@ impl Default for RefineConfig {
             sweeps: 10,
             min_inside_fraction: 0.7,
             min_gain: MIN_GAIN,
+            keep_above: 0.7,
         }
     }
 }
@@ -242,6 +251,9 @@ pub fn refine_to_boxes(
     };
     let mut faces = original;
     let initial = scored.trimmed_mean(&make(&faces), agreement.trim_fraction);
+    if initial >= config.keep_above {
+        return Some((*box_in_world, initial));
+    }
     let mut best = initial;
     let steps = (config.max_shift_m / config.step_m.max(1e-3)).round() as i64;
     // Moves: each face alone, then each pair of opposite faces together (a shift of the box, which a single face
@@ -442,6 +454,22 @@ mod tests {
             ..car
         };
         let before = crate::iou::bev_iou(&dragged, &car);
+        // With perfect annotations this box still agrees 0.78, above the default `keep_above` (0.7, set for the
+        // renderer's silhouettes): by default it is left alone, the trade-off that setting makes.
+        let (kept, initial) = refine_to_boxes(
+            &dragged,
+            &reconstruction,
+            annotated.clone(),
+            &points,
+            ((3.2, 5.2), (1.4, 2.0)),
+            &AgreementConfig::default(),
+            &RefineConfig::default(),
+        )
+        .unwrap();
+        assert!(
+            kept == dragged && initial >= 0.7,
+            "initial agreement {initial:.3}"
+        );
         let (refined, objective) = refine_to_boxes(
             &dragged,
             &reconstruction,
@@ -449,7 +477,10 @@ mod tests {
             &points,
             ((3.2, 5.2), (1.4, 2.0)),
             &AgreementConfig::default(),
-            &RefineConfig::default(),
+            &RefineConfig {
+                keep_above: 1.0,
+                ..RefineConfig::default()
+            },
         )
         .unwrap();
         let after = crate::iou::bev_iou(&refined, &car);

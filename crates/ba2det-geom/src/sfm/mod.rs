@@ -10,6 +10,9 @@ pub mod sequential;
 pub mod tracker;
 
 pub use config::{PoseMode, SfmConfig};
-pub use report::{BoxTrackStats, LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
+pub use report::{
+    BoxTrackStats, LostTrack, SegmentReport, SfmOutcome, SfmResult, SfmStats, SkipReason, SplitReason,
+    StageTimes,
+};
 pub use sequential::{SequentialSfm, box_index_of};
 pub use tracker::{GrayImage, KltTracker, Track, TrackerConfig};

@@ -46,7 +46,8 @@ pub enum SkipReason {
     },
 }
 
-/// Where tracking was lost; frames from `frame` on are left unregistered.
+/// Where tracking was lost; frames from `frame` on are left unregistered (in that segment; the sequence is split
+/// there, see [`SplitReason::LostTrack`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LostTrack {
     /// First frame that could not be registered.
@@ -57,8 +58,47 @@ pub struct LostTrack {
     pub candidates: usize,
 }
 
+/// Why a segment of a sequence ends before the sequence does (the sequence was split there).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum SplitReason {
+    /// The frames `first..=last` that follow have too few live tracks (blank, dark or textureless images): they
+    /// form a skipped segment of their own and tracks do not cross them.
+    Featureless {
+        /// First featureless frame.
+        first: usize,
+        /// Last featureless frame.
+        last: usize,
+        /// Fewest live tracks among them.
+        tracks: usize,
+        /// The minimum ([`crate::sfm::SfmConfig::min_tracks`]).
+        need: usize,
+    },
+    /// Registration failed at `LostTrack::frame` (a hard cut, a jerk): a new reconstruction starts there.
+    LostTrack(LostTrack),
+}
+
+/// One segment of a sequence: a run of frames reconstructed on its own (its own world frame and scale), or
+/// skipped. The segments of a sequence cover every frame once, in order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentReport {
+    /// First frame of the segment.
+    pub first_frame: usize,
+    /// One past its last frame.
+    pub end_frame: usize,
+    /// Frames registered in it (0 when skipped).
+    pub registered: usize,
+    /// Why it has no reconstruction, when it has none.
+    pub skipped: Option<SkipReason>,
+    /// Why it ends before the sequence does, when it does.
+    pub ended_by: Option<SplitReason>,
+    /// Whether its reconstruction is [`SfmResult::reconstruction`] (the segment with most registered frames);
+    /// the others are in [`SfmResult::other_segments`].
+    pub main: bool,
+}
+
 /// Wall-clock time per stage, seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
 pub struct StageTimes {
     /// KLT tracking and the frame-to-frame essential check.
     pub tracking_s: f64,
@@ -72,6 +112,10 @@ pub struct StageTimes {
     pub dynamics_s: f64,
     /// Ground plane and metric scale.
     pub ground_s: f64,
+    /// Of `registration_s`: triangulation of new tracks (not added again by [`StageTimes::total_s`]).
+    pub triangulation_s: f64,
+    /// Of `registration_s`: the windowed bundle adjustments (not added again by [`StageTimes::total_s`]).
+    pub window_ba_s: f64,
 }
 
 impl StageTimes {
@@ -129,6 +173,10 @@ pub struct SfmStats {
     /// What became of the tracks inside 2D boxes.
     #[serde(default)]
     pub box_tracks: BoxTrackStats,
+    /// How the sequence was split (one entry when it was not); filled in the stats of the main reconstruction,
+    /// whose other figures are those of its own segment (but `frames` and `times` are the whole sequence's).
+    #[serde(default)]
+    pub segments: Vec<SegmentReport>,
 }
 
 /// What became of the feature tracks that fall inside a 2D box in some frame (the object points).
@@ -155,12 +203,17 @@ pub struct SfmResult {
     pub reconstruction: Reconstruction,
     /// Its figures.
     pub stats: SfmStats,
+    /// When the sequence was split: the reconstructions of the other segments, in frame order, each with every
+    /// frame of the sequence (`camera_from_world` `None` outside the segment) in its own world frame.
+    #[serde(default)]
+    pub other_segments: Vec<SfmResult>,
 }
 
 /// The answer for one sequence.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum SfmOutcome {
-    /// Reconstructed (possibly with frames left unregistered, see [`SfmStats::lost`]).
+    /// Reconstructed (possibly with frames left unregistered, see [`SfmStats::lost`], or split into segments,
+    /// see [`SfmStats::segments`]).
     Reconstructed(Box<SfmResult>),
     /// Not reconstructed, and why.
     Skipped(SkipReason),

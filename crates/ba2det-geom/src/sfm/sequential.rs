@@ -25,7 +25,10 @@ use crate::ba::{BaConfig, BaObservation, Correspondence, bundle_adjust, refine_p
 use crate::ground::{PlaneRansacConfig, fit_plane_ransac};
 use crate::reconstruction::{PointObservation, PointStatus, ReconstructedFrame, ScenePoint};
 use crate::sfm::config::{PoseMode, SfmConfig};
-use crate::sfm::report::{BoxTrackStats, LostTrack, SfmOutcome, SfmResult, SfmStats, SkipReason, StageTimes};
+use crate::sfm::report::{
+    BoxTrackStats, LostTrack, SegmentReport, SfmOutcome, SfmResult, SfmStats, SkipReason, SplitReason,
+    StageTimes,
+};
 use crate::sfm::tracker::{GrayImage, KltTracker, Track};
 use crate::triangulation::{PosedPixel, TriangulationConfig, reprojection_errors, triangulate};
 use crate::{
@@ -94,6 +97,9 @@ struct Solver<'a> {
     fixed_frames: Vec<usize>,
     window_ba_runs: usize,
     box_stats: BoxTrackStats,
+    /// Seconds spent triangulating new tracks and in windowed BA (parts of the registration stage).
+    triangulation_s: f64,
+    window_ba_s: f64,
 }
 
 impl SequentialSfm {
@@ -189,6 +195,12 @@ impl SequentialSfm {
     }
 
     /// Runs the reconstruction over everything added.
+    ///
+    /// A sequence is split into segments, each reconstructed on its own, at runs of featureless frames (fewer
+    /// than [`SfmConfig::min_tracks`] live tracks) and, in the estimate mode, where registration fails
+    /// ([`SplitReason`]); the segment with most registered frames is the returned reconstruction, the others
+    /// are in [`SfmResult::other_segments`], and [`SfmStats::segments`] says what happened to every frame.
+    /// `Skipped` only when no segment could be reconstructed (the reason of the longest one).
     pub fn finish(self) -> SfmOutcome {
         let SequentialSfm {
             camera,
@@ -201,157 +213,328 @@ impl SequentialSfm {
         if let Some(e) = error {
             return SfmOutcome::Skipped(e);
         }
-        if frames.len() < config.min_frames.max(2) {
+        let need = config.min_frames.max(2);
+        if frames.len() < need {
             return SfmOutcome::Skipped(SkipReason::TooFewFrames {
                 frames: frames.len(),
-                need: config.min_frames.max(2),
+                need,
             });
         }
-        if let Some((frame, f)) = frames
-            .iter()
-            .enumerate()
-            .find(|(_, f)| f.live_tracks < config.min_tracks)
-        {
-            return SfmOutcome::Skipped(SkipReason::TooFewFeatures {
-                frame,
-                tracks: f.live_tracks,
-                need: config.min_tracks,
-            });
-        }
+        let n = frames.len();
         let tracks: Vec<Track> = tracker
             .finish()
             .into_iter()
             .filter(|t| t.pixels.len() >= 2)
             .collect();
-        let track_boxes: Vec<Vec<Option<usize>>> = tracks
-            .iter()
-            .map(|t| {
-                t.pixels
-                    .iter()
-                    .enumerate()
-                    .map(|(i, p)| box_index_of(&frames[t.first_frame + i].boxes, p))
-                    .collect()
-            })
-            .collect();
-        let in_box = track_boxes
-            .iter()
-            .map(|b| b.iter().any(Option::is_some))
-            .collect();
-        let n = frames.len();
-        let mut solver = Solver {
-            k: camera.intrinsics,
-            config: &config,
-            point_of_track: vec![None; tracks.len()],
-            tracks,
-            track_boxes,
-            in_box,
-            frame_boxes: frames.iter().map(|f| f.boxes.clone()).collect(),
-            image_size: (f64::from(camera.width), f64::from(camera.height)),
-            poses: vec![None; n],
-            points: Vec::new(),
-            registered_order: Vec::new(),
-            fixed_frames: Vec::new(),
-            window_ba_runs: 0,
-            box_stats: BoxTrackStats::default(),
-        };
-        let mut stats = SfmStats {
-            frames: n,
-            tracks: solver.tracks.len(),
-            ..SfmStats::default()
-        };
-        let phys_from_ref = physical_from_reference(&camera);
-
-        match config.pose_mode {
-            PoseMode::Given => {
-                let start = Instant::now();
-                let mut poses = Vec::with_capacity(n);
-                for (i, f) in frames.iter().enumerate() {
-                    let Some(w) = f.world_from_camera else {
-                        return SfmOutcome::Skipped(SkipReason::MissingPoses { frame: i });
-                    };
-                    poses.push(w);
-                }
-                let path: f64 = poses
-                    .windows(2)
-                    .map(|w| (w[1].translation() - w[0].translation()).norm())
-                    .sum();
-                if path < config.min_path_m {
-                    return SfmOutcome::Skipped(SkipReason::NoEgoMotion {
-                        detail: format!("given poses travel {path:.3} m < {:.3} m", config.min_path_m),
-                    });
-                }
-                for (i, w) in poses.iter().enumerate() {
-                    solver.poses[i] = Some(phys_from_ref * w.inverse());
-                    solver.registered_order.push(i);
-                }
-                solver.fixed_frames = (0..n).collect();
-                for t in 0..solver.tracks.len() {
-                    if !solver.in_box[t] {
-                        solver.try_triangulate(t, &config.triangulation);
-                    }
-                }
-                times.registration_s = start.elapsed().as_secs_f64();
+        let mut segments = featureless_split(&frames, config.min_tracks);
+        let mut results: Vec<(usize, SfmResult)> = Vec::new();
+        let mut i = 0;
+        while i < segments.len() {
+            let (s, e) = (segments[i].first_frame, segments[i].end_frame);
+            if segments[i].skipped.is_none() && e - s < need {
+                segments[i].skipped = Some(SkipReason::TooFewFrames { frames: e - s, need });
             }
-            PoseMode::Estimate => {
-                let start = Instant::now();
-                let Some((a, b)) = solver.initialise() else {
-                    return SfmOutcome::Skipped(SkipReason::NoEgoMotion {
-                        detail: format!(
-                            "no frame pair with median track displacement ≥ {:.1} px and ≥ {} essential-matrix inliers",
-                            config.init_min_flow_px, config.init_min_inliers
-                        ),
-                    });
-                };
-                stats.initial_pair = Some((a, b));
-                times.initialisation_s = start.elapsed().as_secs_f64();
-                let start = Instant::now();
-                let order: Vec<usize> = (a + 1..b).chain(b + 1..n).chain((0..a).rev()).collect();
-                for f in order {
-                    if let Err(lost) = solver.register(f) {
-                        // Frames after a lost one (in the same direction) cannot be predicted: stop there.
-                        stats.lost = Some(lost);
-                        if f > b {
-                            break;
-                        }
-                        continue;
-                    }
-                    if config.window_ba_every > 0
-                        && solver
-                            .registered_order
-                            .len()
-                            .is_multiple_of(config.window_ba_every)
-                    {
-                        solver.window_ba();
-                    }
-                }
-                times.registration_s = start.elapsed().as_secs_f64();
+            if segments[i].skipped.is_some() {
+                i += 1;
+                continue;
             }
+            let segment_tracks = clip_tracks(&tracks, s, e);
+            match solve_segment(&camera, &config, &frames[s..e], segment_tracks, &mut times) {
+                Err(reason) => segments[i].skipped = Some(shift_skip(reason, s)),
+                Ok((mut result, forward_lost)) => {
+                    rebase(&mut result, s, n);
+                    if let Some(mut lost) = forward_lost {
+                        lost.frame += s;
+                        let tail = SegmentReport {
+                            first_frame: lost.frame,
+                            end_frame: e,
+                            registered: 0,
+                            skipped: None,
+                            ended_by: segments[i].ended_by.take(),
+                            main: false,
+                        };
+                        segments[i].end_frame = lost.frame;
+                        segments[i].ended_by = Some(SplitReason::LostTrack(lost));
+                        segments.insert(i + 1, tail);
+                        tracing::info!("sequence split at frame {}: registration lost", lost.frame);
+                    }
+                    segments[i].registered = result.stats.registered;
+                    results.push((i, result));
+                }
+            }
+            i += 1;
         }
+        let Some(main_at) =
+            (0..results.len()).max_by_key(|&r| (results[r].1.stats.registered, usize::MAX - r))
+        else {
+            let longest = segments
+                .iter()
+                .filter(|s| s.skipped.is_some())
+                .max_by_key(|s| (s.end_frame - s.first_frame, usize::MAX - s.first_frame));
+            return SfmOutcome::Skipped(
+                longest
+                    .and_then(|s| s.skipped.clone())
+                    .unwrap_or(SkipReason::TooFewFrames { frames: n, need }),
+            );
+        };
+        segments[results[main_at].0].main = true;
+        let (_, mut main) = results.remove(main_at);
+        main.stats.frames = n;
+        main.stats.times = times;
+        main.stats.segments = segments;
+        main.other_segments = results.into_iter().map(|(_, r)| r).collect();
+        SfmOutcome::Reconstructed(Box::new(main))
+    }
+}
 
-        let start = Instant::now();
-        stats.global_ba_iterations += solver.global_ba();
-        solver.remove_outliers(config.outlier_px);
-        stats.global_ba_iterations += solver.global_ba();
-        solver.remove_outliers(config.outlier_px);
-        times.global_ba_s = start.elapsed().as_secs_f64();
+/// Segments between runs of frames with fewer than `min_tracks` live tracks; the runs are skipped segments.
+fn featureless_split(frames: &[FrameInput], min_tracks: usize) -> Vec<SegmentReport> {
+    let segment = |first_frame, end_frame, skipped| SegmentReport {
+        first_frame,
+        end_frame,
+        registered: 0,
+        skipped,
+        ended_by: None,
+        main: false,
+    };
+    let mut out: Vec<SegmentReport> = Vec::new();
+    let mut f = 0;
+    while f < frames.len() {
+        let featureless = frames[f].live_tracks < min_tracks;
+        let first = f;
+        while f < frames.len() && (frames[f].live_tracks < min_tracks) == featureless {
+            f += 1;
+        }
+        if featureless {
+            let tracks = frames[first..f].iter().map(|x| x.live_tracks).min().unwrap_or(0);
+            let reason = SplitReason::Featureless {
+                first,
+                last: f - 1,
+                tracks,
+                need: min_tracks,
+            };
+            if let Some(previous) = out.last_mut() {
+                previous.ended_by = Some(reason);
+            }
+            out.push(segment(
+                first,
+                f,
+                Some(SkipReason::TooFewFeatures {
+                    frame: first,
+                    tracks: frames[first].live_tracks,
+                    need: min_tracks,
+                }),
+            ));
+        } else {
+            out.push(segment(first, f, None));
+        }
+    }
+    out
+}
 
-        let start = Instant::now();
-        solver.triangulate_box_tracks();
-        solver.flag_dynamic();
-        times.dynamics_s = start.elapsed().as_secs_f64();
+/// The parts of `tracks` inside frames `s..e`, renumbered from `s`, with at least two pixels.
+fn clip_tracks(tracks: &[Track], s: usize, e: usize) -> Vec<Track> {
+    tracks
+        .iter()
+        .filter_map(|t| {
+            let first = t.first_frame.max(s);
+            let end = (t.last_frame() + 1).min(e);
+            (end >= first + 2).then(|| Track {
+                first_frame: first - s,
+                pixels: t.pixels[first - t.first_frame..end - t.first_frame].to_vec(),
+                intensity: t.intensity,
+            })
+        })
+        .collect()
+}
 
-        let start = Instant::now();
-        let (plane, scale_source) = solver.ground(&camera, &mut stats);
-        solver.flag_dynamic_objects(plane.as_ref());
-        times.ground_s = start.elapsed().as_secs_f64();
+fn shift_skip(reason: SkipReason, s: usize) -> SkipReason {
+    match reason {
+        SkipReason::TooFewFeatures { frame, tracks, need } => SkipReason::TooFewFeatures {
+            frame: frame + s,
+            tracks,
+            need,
+        },
+        SkipReason::MissingPoses { frame } => SkipReason::MissingPoses { frame: frame + s },
+        other => other,
+    }
+}
 
-        stats.times = times;
-        let reconstruction = solver.output(&camera, plane, scale_source, &mut stats);
-        SfmOutcome::Reconstructed(Box::new(SfmResult {
+/// Moves a segment's result (frames numbered from 0) to the frame numbers of the sequence of `n` frames.
+fn rebase(result: &mut SfmResult, s: usize, n: usize) {
+    let recon = &mut result.reconstruction;
+    let mut frames: Vec<ReconstructedFrame> = (0..n)
+        .map(|index| ReconstructedFrame {
+            index,
+            camera_from_world: None,
+        })
+        .collect();
+    for f in &recon.frames {
+        frames[f.index + s].camera_from_world = f.camera_from_world;
+    }
+    recon.frames = frames;
+    for p in &mut recon.points {
+        for o in &mut p.observations {
+            o.frame += s;
+        }
+    }
+    let stats = &mut result.stats;
+    stats.initial_pair = stats.initial_pair.map(|(a, b)| (a + s, b + s));
+    if let Some(l) = &mut stats.lost {
+        l.frame += s;
+    }
+}
+
+/// Reconstructs one segment: `frames` and `tracks` numbered from 0. Returns the result and, in the estimate mode,
+/// where registration was lost going forward (the frames from there on are left unregistered).
+fn solve_segment(
+    camera: &PinholeCamera,
+    config: &SfmConfig,
+    frames: &[FrameInput],
+    tracks: Vec<Track>,
+    times: &mut StageTimes,
+) -> Result<(SfmResult, Option<LostTrack>), SkipReason> {
+    let camera = *camera;
+    let mut forward_lost = None;
+    let track_boxes: Vec<Vec<Option<usize>>> = tracks
+        .iter()
+        .map(|t| {
+            t.pixels
+                .iter()
+                .enumerate()
+                .map(|(i, p)| box_index_of(&frames[t.first_frame + i].boxes, p))
+                .collect()
+        })
+        .collect();
+    let in_box = track_boxes
+        .iter()
+        .map(|b| b.iter().any(Option::is_some))
+        .collect();
+    let n = frames.len();
+    let mut solver = Solver {
+        k: camera.intrinsics,
+        config,
+        point_of_track: vec![None; tracks.len()],
+        tracks,
+        track_boxes,
+        in_box,
+        frame_boxes: frames.iter().map(|f| f.boxes.clone()).collect(),
+        image_size: (f64::from(camera.width), f64::from(camera.height)),
+        poses: vec![None; n],
+        points: Vec::new(),
+        registered_order: Vec::new(),
+        fixed_frames: Vec::new(),
+        window_ba_runs: 0,
+        box_stats: BoxTrackStats::default(),
+        triangulation_s: 0.0,
+        window_ba_s: 0.0,
+    };
+    let mut stats = SfmStats {
+        frames: n,
+        tracks: solver.tracks.len(),
+        ..SfmStats::default()
+    };
+    let phys_from_ref = physical_from_reference(&camera);
+
+    match config.pose_mode {
+        PoseMode::Given => {
+            let start = Instant::now();
+            let mut poses = Vec::with_capacity(n);
+            for (i, f) in frames.iter().enumerate() {
+                let Some(w) = f.world_from_camera else {
+                    return Err(SkipReason::MissingPoses { frame: i });
+                };
+                poses.push(w);
+            }
+            let path: f64 = poses
+                .windows(2)
+                .map(|w| (w[1].translation() - w[0].translation()).norm())
+                .sum();
+            if path < config.min_path_m {
+                return Err(SkipReason::NoEgoMotion {
+                    detail: format!("given poses travel {path:.3} m < {:.3} m", config.min_path_m),
+                });
+            }
+            for (i, w) in poses.iter().enumerate() {
+                solver.poses[i] = Some(phys_from_ref * w.inverse());
+                solver.registered_order.push(i);
+            }
+            solver.fixed_frames = (0..n).collect();
+            let tri_start = Instant::now();
+            for t in 0..solver.tracks.len() {
+                if !solver.in_box[t] {
+                    solver.try_triangulate(t, &config.triangulation);
+                }
+            }
+            solver.triangulation_s += tri_start.elapsed().as_secs_f64();
+            times.registration_s += start.elapsed().as_secs_f64();
+        }
+        PoseMode::Estimate => {
+            let start = Instant::now();
+            let Some((a, b)) = solver.initialise() else {
+                return Err(SkipReason::NoEgoMotion {
+                    detail: format!(
+                        "no frame pair with median track displacement ≥ {:.1} px and ≥ {} essential-matrix inliers",
+                        config.init_min_flow_px, config.init_min_inliers
+                    ),
+                });
+            };
+            stats.initial_pair = Some((a, b));
+            times.initialisation_s += start.elapsed().as_secs_f64();
+            let start = Instant::now();
+            let order: Vec<usize> = (a + 1..b).chain(b + 1..n).chain((0..a).rev()).collect();
+            for f in order {
+                if let Err(lost) = solver.register(f) {
+                    // Frames after a lost one (in the same direction) cannot be predicted: stop there.
+                    stats.lost = Some(lost);
+                    if f > b {
+                        forward_lost = Some(lost);
+                        break;
+                    }
+                    continue;
+                }
+                if config.window_ba_every > 0
+                    && solver
+                        .registered_order
+                        .len()
+                        .is_multiple_of(config.window_ba_every)
+                {
+                    solver.window_ba();
+                }
+            }
+            times.registration_s += start.elapsed().as_secs_f64();
+        }
+    }
+
+    let start = Instant::now();
+    stats.global_ba_iterations += solver.global_ba();
+    solver.remove_outliers(config.outlier_px);
+    stats.global_ba_iterations += solver.global_ba();
+    solver.remove_outliers(config.outlier_px);
+    times.global_ba_s += start.elapsed().as_secs_f64();
+
+    let start = Instant::now();
+    solver.triangulate_box_tracks();
+    solver.flag_dynamic();
+    times.dynamics_s += start.elapsed().as_secs_f64();
+
+    let start = Instant::now();
+    let (plane, scale_source) = solver.ground(&camera, &mut stats);
+    solver.flag_dynamic_objects(plane.as_ref());
+    times.ground_s += start.elapsed().as_secs_f64();
+
+    times.triangulation_s += solver.triangulation_s;
+    times.window_ba_s += solver.window_ba_s;
+    stats.times = *times;
+    let reconstruction = solver.output(&camera, plane, scale_source, &mut stats);
+    Ok((
+        SfmResult {
             reconstruction,
             stats,
-        }))
-    }
+            other_segments: Vec::new(),
+        },
+        forward_lost,
+    ))
 }
 
 fn kornia_k(k: &Intrinsics) -> Mat3F64 {
@@ -577,12 +760,14 @@ impl Solver<'_> {
             }
         }
         // New points from tracks seen here.
+        let tri_start = Instant::now();
         let tri = cfg.triangulation;
         for t in 0..self.tracks.len() {
             if self.point_of_track[t].is_none() && !self.in_box[t] && self.tracks[t].pixel(f).is_some() {
                 self.try_triangulate(t, &tri);
             }
         }
+        self.triangulation_s += tri_start.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -630,6 +815,16 @@ impl Solver<'_> {
         if frames.is_empty() {
             return 0;
         }
+        // Time order keeps the reduced camera system banded (see `crate::ba::bundle`).
+        let mut sorted = frames.clone();
+        sorted.sort_unstable();
+        for (l, &f) in sorted.iter().enumerate() {
+            local_of_frame[f] = l;
+        }
+        for o in &mut observations {
+            o.pose = local_of_frame[frames[o.pose]];
+        }
+        let frames = sorted;
         let mut poses: Vec<CameraFromWorld> = frames.iter().filter_map(|&f| self.poses[f]).collect();
         let fixed: Vec<bool> = frames.iter().map(|&f| !is_free[f]).collect();
         let mut points: Vec<Point3<f64>> = point_ids.iter().map(|&j| self.points[j].position).collect();
@@ -651,6 +846,7 @@ impl Solver<'_> {
     }
 
     fn window_ba(&mut self) {
+        let clock = Instant::now();
         let w = self.config.window_size.max(2);
         let start = self.registered_order.len().saturating_sub(w);
         let free: Vec<usize> = self.registered_order[start..].to_vec();
@@ -661,6 +857,7 @@ impl Solver<'_> {
         self.run_ba(&free, &config);
         self.window_ba_runs += 1;
         self.remove_outliers(self.config.outlier_px * 2.0);
+        self.window_ba_s += clock.elapsed().as_secs_f64();
     }
 
     fn global_ba(&mut self) -> usize {
@@ -1223,6 +1420,96 @@ mod tests {
                 SfmOutcome::Skipped(SkipReason::TooFewFeatures { frame: 0, .. })
             ),
             "{outcome:?}"
+        );
+    }
+
+    #[test]
+    fn blank_frames_in_the_middle_split_the_sequence_into_typed_segments() {
+        // A fronto-parallel texture 10 m ahead, the camera moving 0.2 m left per frame (6 px of image shift),
+        // poses given; frames 5 and 6 are uniform grey.
+        let n = 12;
+        let frames: Vec<Vec<u8>> = (0..n)
+            .map(|i| {
+                if i == 5 || i == 6 {
+                    vec![128u8; 320 * 200]
+                } else {
+                    texture(6.0 * i as f64)
+                }
+            })
+            .collect();
+        let poses: Vec<WorldFromCamera> = (0..n)
+            .map(|i| {
+                WorldFromCamera::from_parts(Rotation3::identity(), Vector3::new(-0.2 * i as f64, 0.0, 0.0))
+            })
+            .collect();
+        let config = SfmConfig {
+            pose_mode: PoseMode::Given,
+            ..SfmConfig::default()
+        };
+        let SfmOutcome::Reconstructed(result) = run(&frames, config, Some(&poses)) else {
+            panic!("a sequence with two good segments was skipped");
+        };
+        let segments = &result.stats.segments;
+        let ranges: Vec<(usize, usize, bool)> = segments
+            .iter()
+            .map(|s| (s.first_frame, s.end_frame, s.skipped.is_some()))
+            .collect();
+        assert_eq!(
+            ranges,
+            vec![(0, 5, false), (5, 7, true), (7, 12, false)],
+            "{segments:?}"
+        );
+        assert!(
+            matches!(
+                segments[0].ended_by,
+                Some(SplitReason::Featureless {
+                    first: 5,
+                    last: 6,
+                    ..
+                })
+            ),
+            "{:?}",
+            segments[0].ended_by
+        );
+        assert!(matches!(
+            segments[1].skipped,
+            Some(SkipReason::TooFewFeatures { frame: 5, .. })
+        ));
+        assert_eq!(segments.iter().filter(|s| s.main).count(), 1);
+        assert_eq!(result.other_segments.len(), 1);
+        let recon = &result.reconstruction;
+        assert_eq!(recon.frames.len(), n);
+        assert_eq!(result.stats.frames, n);
+        let main = segments.iter().find(|s| s.main).unwrap();
+        for f in &recon.frames {
+            let inside = f.index >= main.first_frame && f.index < main.end_frame;
+            assert_eq!(
+                f.camera_from_world.is_some(),
+                inside,
+                "frame {} in main {main:?}",
+                f.index
+            );
+        }
+        assert!(
+            !recon.points.is_empty(),
+            "no point triangulated in the main segment"
+        );
+        let other = &result.other_segments[0].reconstruction;
+        assert_eq!(other.frames.len(), n);
+        let frame_range = |r: &Reconstruction| {
+            let f: Vec<usize> = r
+                .points
+                .iter()
+                .flat_map(|p| p.observations.iter().map(|o| o.frame))
+                .collect();
+            (f.iter().min().copied(), f.iter().max().copied())
+        };
+        let (lo, hi) = frame_range(other);
+        let other_segment = segments.iter().find(|s| !s.main && s.skipped.is_none()).unwrap();
+        assert!(
+            lo.is_none_or(|lo| lo >= other_segment.first_frame)
+                && hi.is_none_or(|hi| hi < other_segment.end_frame),
+            "observations of the other segment in frames {lo:?}..={hi:?}, segment {other_segment:?}"
         );
     }
 

@@ -111,6 +111,8 @@ pub fn run_sfm(
 
 /// Reconstructs `input` and writes into `out_dir` (created): `cameras.txt`, `images.txt`, `points3D.txt`,
 /// `points.ply`, `reconstruction.json`, `report.json` and `bev.png`. A skipped sequence writes only its report.
+/// A split sequence (see [`ba2det_geom::sfm::SfmStats::segments`], in the report) writes its main segment there
+/// and each other reconstructed segment under `segment-FFFFFF/` (FFFFFF its first registered frame).
 ///
 /// # Errors
 /// Loading and writing errors; a sequence that cannot be reconstructed is not an error (see
@@ -157,6 +159,31 @@ pub fn reconstruct_sequence(
             write_ply(&out_dir.join("points.ply"), recon)?;
             write_json_atomic(&out_dir.join("reconstruction.json"), recon)?;
             write_bev(&out_dir.join("bev.png"), recon, input)?;
+            // A split sequence: the other segments, each in its own world frame, under `segment-FFFFFF/`.
+            for other in &result.other_segments {
+                let Some(first) = other
+                    .reconstruction
+                    .frames
+                    .iter()
+                    .find(|f| f.camera_from_world.is_some())
+                else {
+                    continue;
+                };
+                let dir = out_dir.join(format!("segment-{:06}", first.index));
+                std::fs::create_dir_all(&dir).map_err(|e| ba2det_data::DatasetError::io(&dir, e))?;
+                write_colmap_text(&dir, &other.reconstruction, &names)?;
+                write_ply(&dir.join("points.ply"), &other.reconstruction)?;
+                write_json_atomic(&dir.join("reconstruction.json"), &other.reconstruction)?;
+                write_json_atomic(&dir.join("stats.json"), &other.stats)?;
+            }
+            if result.stats.segments.len() > 1 {
+                tracing::warn!(
+                    "sequence {} split into {} segments: {:?}",
+                    input.name,
+                    result.stats.segments.len(),
+                    result.stats.segments
+                );
+            }
             report.stats = Some(result.stats.clone());
         }
     }
