@@ -4,7 +4,8 @@
 //! A 3D pseudo box is only as good as its agreement with the 2D boxes, the one supervision the method has. The
 //! measure needs no 3D ground truth, so it can gate box fits and learned completions alike. Frames whose 2D box
 //! touches the image border are skipped (the annotation shows only the visible part of a truncated object), and
-//! the median over the remaining frames ignores the few where the object was partly occluded.
+//! both summaries over the remaining frames — the median, and the mean without the worst quarter — ignore the
+//! few where the object was partly occluded. [`refine_to_boxes`] moves a box's side faces to agree better.
 
 use serde::{Deserialize, Serialize};
 
