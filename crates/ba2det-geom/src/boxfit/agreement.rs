@@ -43,6 +43,82 @@ impl Default for AgreementConfig {
     }
 }
 
+impl AgreementConfig {
+    /// Checks that every number is finite and in range.
+    ///
+    /// # Errors
+    /// [`crate::GeometryError::Invalid`] naming the first bad field and its value.
+    pub fn validate(&self) -> Result<(), crate::GeometryError> {
+        let checks = [
+            (
+                "agreement border_margin_px (≥ 0)",
+                self.border_margin_px,
+                self.border_margin_px >= 0.0,
+            ),
+            (
+                "agreement trim_fraction (in [0, 0.9])",
+                self.trim_fraction,
+                (0.0..=0.9).contains(&self.trim_fraction),
+            ),
+            (
+                "agreement silhouette_scale width (in (0, 2])",
+                self.silhouette_scale[0],
+                self.silhouette_scale[0] > 0.0 && self.silhouette_scale[0] <= 2.0,
+            ),
+            (
+                "agreement silhouette_scale height (in (0, 2])",
+                self.silhouette_scale[1],
+                self.silhouette_scale[1] > 0.0 && self.silhouette_scale[1] <= 2.0,
+            ),
+        ];
+        first_invalid(&checks)
+    }
+}
+
+impl RefineConfig {
+    /// Checks that every number is finite and in range.
+    ///
+    /// # Errors
+    /// [`crate::GeometryError::Invalid`] naming the first bad field and its value.
+    pub fn validate(&self) -> Result<(), crate::GeometryError> {
+        let checks = [
+            (
+                "refine min_view_span_deg (≥ 0)",
+                self.min_view_span_deg,
+                self.min_view_span_deg >= 0.0,
+            ),
+            (
+                "refine max_shift_m (≥ 0)",
+                self.max_shift_m,
+                self.max_shift_m >= 0.0,
+            ),
+            ("refine step_m (> 0)", self.step_m, self.step_m > 0.0),
+            (
+                "refine min_inside_fraction (in [0, 1])",
+                self.min_inside_fraction,
+                (0.0..=1.0).contains(&self.min_inside_fraction),
+            ),
+            ("refine min_gain (≥ 0)", self.min_gain, self.min_gain >= 0.0),
+            (
+                "refine keep_above (in [0, 1])",
+                self.keep_above,
+                (0.0..=1.0).contains(&self.keep_above),
+            ),
+        ];
+        first_invalid(&checks)
+    }
+}
+
+fn first_invalid(checks: &[(&'static str, f64, bool)]) -> Result<(), crate::GeometryError> {
+    match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
+        Some((what, v, _)) => Err(crate::GeometryError::Invalid {
+            what,
+            value: format!("{v}"),
+        }),
+        None => Ok(()),
+    }
+}
+
 /// The agreement of one 3D box with an object's 2D boxes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BoxAgreement {
@@ -367,6 +443,29 @@ mod tests {
             }
         }
         points
+    }
+
+    #[test]
+    fn the_defaults_are_valid_and_bad_values_are_named() {
+        assert!(AgreementConfig::default().validate().is_ok());
+        assert!(RefineConfig::default().validate().is_ok());
+        let bad = AgreementConfig {
+            silhouette_scale: [-1.0, 1.0],
+            ..AgreementConfig::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("silhouette_scale") && e.contains("-1"), "{e}");
+        let bad = RefineConfig {
+            step_m: 0.0,
+            ..RefineConfig::default()
+        };
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("step_m"), "{e}");
+        let bad = RefineConfig {
+            keep_above: f64::NAN,
+            ..RefineConfig::default()
+        };
+        assert!(bad.validate().is_err());
     }
 
     #[test]

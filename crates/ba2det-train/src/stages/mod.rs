@@ -77,6 +77,21 @@ impl Ba2detConfig {
             ));
         }
         self.gba.model.validate().map_err(|e| format!("gba.model: {e}"))?;
+        let boxfit = &self.pseudo.boxfit;
+        boxfit
+            .agreement
+            .validate()
+            .map_err(|e| format!("pseudo.boxfit.agreement: {e}"))?;
+        boxfit
+            .refine
+            .validate()
+            .map_err(|e| format!("pseudo.boxfit.refine: {e}"))?;
+        if !(0.0..=1.0).contains(&self.gba.min_agreement) {
+            return Err(format!(
+                "gba.min_agreement must lie in [0, 1], got {}",
+                self.gba.min_agreement
+            ));
+        }
         for (section, refine) in [
             ("lba.refine", &self.lba.refine),
             ("retrain.refine", &self.retrain.refine),
@@ -266,6 +281,21 @@ mod tests {
         config.gba.model.point_channels.clear();
         let err = config.validate().unwrap_err();
         assert!(err.contains("gba.model"), "{err}");
+    }
+
+    #[test]
+    fn bad_agreement_settings_are_refused_with_their_section() {
+        let mut config = Ba2detConfig::default();
+        config.pseudo.boxfit.refine.step_m = -0.1;
+        let err = config.validate().unwrap_err();
+        assert!(
+            err.contains("pseudo.boxfit.refine") && err.contains("step_m"),
+            "{err}"
+        );
+        let mut config = Ba2detConfig::default();
+        config.gba.min_agreement = 1.5;
+        let err = config.validate().unwrap_err();
+        assert!(err.contains("gba.min_agreement") && err.contains("1.5"), "{err}");
     }
 
     #[test]
