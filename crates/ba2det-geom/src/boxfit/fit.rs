@@ -266,25 +266,17 @@ fn check_against_boxes(
     prior: &ClassPrior,
     config: &BoxFitConfig,
 ) -> FittedBox {
-    let refine = &config.refine;
-    if refine.enabled && fit.view_span >= refine.min_view_span_deg.to_radians() {
-        let size_range = (
-            (prior.min.length, prior.max.length.max(prior.min.length)),
-            (prior.min.width, prior.max.width.max(prior.min.width)),
-        );
-        if let Some((refined, _)) = refine_to_boxes(
-            &fit.box_in_world,
-            reconstruction,
-            annotated.iter().copied(),
-            points,
-            size_range,
-            &config.agreement,
-            refine,
-        ) {
-            fit.refined = refined != fit.box_in_world;
-            fit.box_in_world = refined;
-        }
-    }
+    let refined = refine_with_prior(
+        &fit.box_in_world,
+        fit.view_span,
+        reconstruction,
+        &annotated,
+        points,
+        prior,
+        config,
+    );
+    fit.refined = refined != fit.box_in_world;
+    fit.box_in_world = refined;
     fit.agreement =
         box_agreement(&fit.box_in_world, reconstruction, annotated, &config.agreement).trimmed_mean_iou;
     let agrees = fit
@@ -292,6 +284,39 @@ fn check_against_boxes(
         .is_some_and(|a| a >= config.completeness.min_agreement);
     fit.complete = fit.complete && (agrees || config.completeness.min_agreement <= 0.0);
     fit
+}
+
+/// `box_in_world` with its side faces refined against the object's annotated boxes ([`refine_to_boxes`], within
+/// `prior`'s size range) when refinement is enabled and the object was seen over at least
+/// [`super::RefineConfig::min_view_span_deg`] (`view_span` in radians); otherwise, or when too few frames can be
+/// scored, the box as it is. Box fitting and the GBA-Learner's completions share it.
+pub fn refine_with_prior(
+    box_in_world: &Box3d,
+    view_span: f64,
+    reconstruction: &Reconstruction,
+    annotated: &[(usize, crate::Box2d)],
+    points: &[Point3<f64>],
+    prior: &ClassPrior,
+    config: &BoxFitConfig,
+) -> Box3d {
+    let refine = &config.refine;
+    if !refine.enabled || view_span < refine.min_view_span_deg.to_radians() {
+        return *box_in_world;
+    }
+    let size_range = (
+        (prior.min.length, prior.max.length.max(prior.min.length)),
+        (prior.min.width, prior.max.width.max(prior.min.width)),
+    );
+    refine_to_boxes(
+        box_in_world,
+        reconstruction,
+        annotated.iter().copied(),
+        points,
+        size_range,
+        &config.agreement,
+        refine,
+    )
+    .map_or(*box_in_world, |(refined, _)| refined)
 }
 
 /// The angular span of the bearings from `center` to the viewers in the (x, z) plane: 2π minus the widest gap.

@@ -19,5 +19,5 @@ pub mod rectangle;
 
 pub use agreement::{AgreementConfig, BoxAgreement, RefineConfig, box_agreement, refine_to_boxes};
 pub use config::{BoxFitConfig, ClassPrior, ClassPriors, CompletenessConfig, RectangleCriterion};
-pub use fit::{FittedBox, fit_box, fit_objects};
+pub use fit::{FittedBox, fit_box, fit_objects, refine_with_prior};
 pub use rectangle::{BevRectangle, fit_rectangle};

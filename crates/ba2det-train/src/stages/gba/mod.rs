@@ -455,29 +455,24 @@ fn choose_box(
     };
     let mut candidates: Vec<(LearnedBox, Option<f64>)> = Vec::new();
     if let Some(mut l) = confident {
-        let span_deg = record.view_span_deg.unwrap_or(0.0);
-        if config.refine_learned && boxfit.refine.enabled && span_deg >= boxfit.refine.min_view_span_deg {
+        if config.refine_learned
+            && let Some(prior) = boxfit.priors.get(&record.class)
+        {
             let points: Vec<nalgebra::Point3<f64>> = object
                 .points
                 .iter()
                 .map(|&p| reconstruction.points[p].position_in_world)
                 .collect();
-            if let Some(prior) = boxfit.priors.get(&record.class)
-                && let Some((refined, _)) = ba2det_geom::boxfit::refine_to_boxes(
-                    &l.box_in_world,
-                    reconstruction,
-                    annotated.iter().copied(),
-                    &points,
-                    (
-                        (prior.min.length, prior.max.length.max(prior.min.length)),
-                        (prior.min.width, prior.max.width.max(prior.min.width)),
-                    ),
-                    &boxfit.agreement,
-                    &boxfit.refine,
-                )
-            {
-                l.box_in_world = refined;
-            }
+            let span = record.view_span_deg.unwrap_or(0.0).to_radians();
+            l.box_in_world = ba2det_geom::boxfit::refine_with_prior(
+                &l.box_in_world,
+                span,
+                reconstruction,
+                &annotated,
+                &points,
+                prior,
+                boxfit,
+            );
         }
         let a = agreement(&l.box_in_world);
         l.agreement = a;
