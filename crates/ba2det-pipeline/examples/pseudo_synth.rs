@@ -37,6 +37,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     if seeds.is_empty() {
         seeds = vec![201, 202, 203];
     }
+    // Every seed's GT, complete labels and all fitted labels, for the pooled summary.
+    let mut pooled: (Frames<GtObject>, Frames<KittiObject>, Frames<KittiObject>) =
+        (Frames::new(), Frames::new(), Frames::new());
+    let mut pooled_seeds = 0usize;
+    let eval = PseudoLabelConfig {
+        bev_iou_thresholds: vec![0.5],
+        error_match_iou: 0.5,
+        max_distance: Some(50.0),
+        motion: MotionFilter::Static,
+        ..PseudoLabelConfig::default()
+    };
     for seed in seeds {
         let dir = PathBuf::from(format!("/tmp/ba2det-pseudo-synth/{seed}"));
         let data = dir.join("data");
@@ -137,9 +148,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         write_pseudo_labels(&dir.join("pseudo"), reconstruction, &complete, Some(&labels))?;
 
         let meta = sequence.meta.clone().unwrap_or_default();
+        // Keyed by seed and sequence, so that the frames of every seed can also be pooled.
+        let key_name = format!("{seed}/{}", sequence.name);
         let mut gt: Frames<GtObject> = Frames::new();
         for l in &sequence.labels {
-            gt.entry(FrameKey::new(&sequence.name, l.frame))
+            gt.entry(FrameKey::new(&key_name, l.frame))
                 .or_default()
                 .push(GtObject {
                     object: l.object.clone(),
@@ -150,21 +163,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let as_frames = |lines: &[ba2det_data::kitti::TrackedObject]| {
             let mut f: Frames<KittiObject> = Frames::new();
             for l in lines {
-                f.entry(FrameKey::new(&sequence.name, l.frame))
+                f.entry(FrameKey::new(&key_name, l.frame))
                     .or_default()
                     .push(l.object.clone());
             }
             f
         };
-        let eval = PseudoLabelConfig {
-            bev_iou_thresholds: vec![0.5],
-            error_match_iou: 0.5,
-            max_distance: Some(50.0),
-            motion: MotionFilter::Static,
-            ..PseudoLabelConfig::default()
-        };
-        let c = pseudo_label_quality(&gt, &as_frames(&complete.labels), &eval, |_| true);
-        let a = pseudo_label_quality(&gt, &as_frames(&fitted.labels), &eval, |_| true);
+        let (complete_frames, fitted_frames) = (as_frames(&complete.labels), as_frames(&fitted.labels));
+        let c = pseudo_label_quality(&gt, &complete_frames, &eval, |_| true);
+        let a = pseudo_label_quality(&gt, &fitted_frames, &eval, |_| true);
+        pooled.0.extend(gt);
+        pooled.1.extend(complete_frames);
+        pooled.2.extend(fitted_frames);
+        pooled_seeds += 1;
         print_point_diagnostics(seed, reconstruction, &sequence, &complete);
         let counts = complete.provenance.counts;
         println!(
@@ -187,6 +198,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             a.recall[0].recall,
             a.recall[0].precision,
             a.center_error_m.median.unwrap_or(f64::NAN)
+        );
+    }
+    if pooled_seeds > 1 {
+        let c = pseudo_label_quality(&pooled.0, &pooled.1, &eval, |_| true);
+        let a = pseudo_label_quality(&pooled.0, &pooled.2, &eval, |_| true);
+        println!(
+            "pooled over {pooled_seeds} seeds: complete labels {} lines, precision@BEV0.5 {:.3}, recall {:.3}, median centre error {:.3} m, median yaw error mod π {:.1}°; all fitted {} lines, recall {:.3}, precision {:.3}",
+            c.num_labels,
+            c.recall[0].precision,
+            c.recall[0].recall,
+            c.center_error_m.median.unwrap_or(f64::NAN),
+            c.yaw_error_mod_pi_rad.median.unwrap_or(f64::NAN).to_degrees(),
+            a.num_labels,
+            a.recall[0].recall,
+            a.recall[0].precision
         );
     }
     Ok(())

@@ -47,17 +47,54 @@ pub struct CompletenessConfig {
     pub min_agreement: f64,
 }
 
+impl CompletenessConfig {
+    /// Checks that every number is finite and in range.
+    ///
+    /// # Errors
+    /// [`crate::GeometryError::Invalid`] naming the first bad field and its value.
+    pub fn validate(&self) -> Result<(), crate::GeometryError> {
+        let checks = [
+            (
+                "completeness min_view_span_deg (in [0, 180])",
+                self.min_view_span_deg,
+                (0.0..=180.0).contains(&self.min_view_span_deg),
+            ),
+            (
+                "completeness min_extent_fraction (≥ 0)",
+                self.min_extent_fraction,
+                self.min_extent_fraction >= 0.0,
+            ),
+            (
+                "completeness min_agreement (in [0, 1])",
+                self.min_agreement,
+                (0.0..=1.0).contains(&self.min_agreement),
+            ),
+        ];
+        match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
+            Some((what, v, _)) => Err(crate::GeometryError::Invalid {
+                what,
+                value: format!("{v}"),
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
 impl Default for CompletenessConfig {
-    /// 15° of viewing directions, ≥ 20 points, both sides ≥ 70 % of the prior minimum, and agreement ≥ 0.6 with
-    /// the 2D boxes. On the rendered seeds 201–206 (`examples/pseudo_synth` in ba2det-pipeline), the complete
-    /// fits that passed everything else but sat 1–3 m off (drifted points trailing behind the car) agreed
-    /// 0.37–0.53 with their 2D boxes, the good ones 0.62–0.69; with that gate the looser span, point and extent
-    /// limits (were 30°, 30, 80 %) give 9 instead of 6 complete objects at label precision 0.98–1.0.
+    /// 30° of viewing directions, ≥ 30 points, both sides ≥ 80 % of the prior minimum, and agreement ≥ 0.6 with
+    /// the 2D boxes (`examples/pseudo_synth` in ba2det-pipeline, rendered 40-frame videos, static cars ≤ 50 m):
+    /// - the agreement gate: the complete fits that passed everything else but sat 1–3 m off (drifted points
+    ///   trailing behind the car) agreed 0.37–0.53 with their 2D boxes, the good ones 0.62–0.69;
+    /// - looser span/point/extent limits (15°, 20, 70 %), chosen on seeds 201–209, kept precision there but
+    ///   admitted wrong boxes on fresh seeds (210–221: precision 0.29–0.65; a car seen over 32° from 37 m with
+    ///   only 2.4 m of its length observed was fitted 60° off yet agreed 0.64), so the limits are back at 30°,
+    ///   30 points and 80 %: seeds 214–221 then give 43 complete lines at precision 1.00, and the fresh seeds
+    ///   222–233 244 lines at 1.00.
     fn default() -> Self {
         Self {
-            min_view_span_deg: 15.0,
-            min_points: 20,
-            min_extent_fraction: 0.7,
+            min_view_span_deg: 30.0,
+            min_points: 30,
+            min_extent_fraction: 0.8,
             min_agreement: 0.6,
         }
     }

@@ -79,6 +79,10 @@ impl Ba2detConfig {
         self.gba.model.validate().map_err(|e| format!("gba.model: {e}"))?;
         let boxfit = &self.pseudo.boxfit;
         boxfit
+            .completeness
+            .validate()
+            .map_err(|e| format!("pseudo.boxfit.completeness: {e}"))?;
+        boxfit
             .agreement
             .validate()
             .map_err(|e| format!("pseudo.boxfit.agreement: {e}"))?;
@@ -290,6 +294,13 @@ mod tests {
         let err = config.validate().unwrap_err();
         assert!(
             err.contains("pseudo.boxfit.refine") && err.contains("step_m"),
+            "{err}"
+        );
+        let mut config = Ba2detConfig::default();
+        config.pseudo.boxfit.completeness.min_agreement = f64::NAN;
+        let err = config.validate().unwrap_err();
+        assert!(
+            err.contains("pseudo.boxfit.completeness") && err.contains("min_agreement"),
             "{err}"
         );
         let mut config = Ba2detConfig::default();
