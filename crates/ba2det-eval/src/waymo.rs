@@ -116,6 +116,10 @@ pub enum Breakdown {
     Moving,
     /// GT marked static in `meta/SSSS.json`.
     Static,
+    /// GT at most partly occluded (KITTI occlusion level 0 or 1: at most half of the object hidden), like
+    /// Waymo's difficulty levels: predictions matched to or overlapping a largely occluded GT count neither as
+    /// true nor as false positives here.
+    Visible,
 }
 
 impl std::fmt::Display for Breakdown {
@@ -125,6 +129,7 @@ impl std::fmt::Display for Breakdown {
             Self::Distance { min, max } => write!(f, "{min:.0}-{max:.0} m"),
             Self::Moving => f.write_str("moving"),
             Self::Static => f.write_str("static"),
+            Self::Visible => f.write_str("occl. <= 1"),
         }
     }
 }
@@ -409,9 +414,10 @@ fn prefix_counts(
     counts
 }
 
-/// The shards of this evaluation: all, the distance bins, and moving/static when any GT has the flag.
+/// The shards of this evaluation: all, at most partly occluded, the distance bins, and moving/static when any GT
+/// has the flag.
 fn shards(cfg: &WaymoConfig, has_motion: bool) -> Vec<Breakdown> {
-    let mut s = vec![Breakdown::All];
+    let mut s = vec![Breakdown::All, Breakdown::Visible];
     s.extend(
         cfg.distance_bins
             .iter()
@@ -436,8 +442,13 @@ pub fn evaluate_waymo(gt: &Frames<GtObject>, pred: &Frames<KittiObject>, cfg: &W
             .flatten()
             .any(|g| is_class(&g.object, class) && g.moving.is_some());
         let shards = shards(cfg, has_motion);
-        let in_shard = |s: &Breakdown, distance: f64, moving: Option<bool>, attributed_pred: bool| match s {
+        let in_shard = |s: &Breakdown,
+                        distance: f64,
+                        moving: Option<bool>,
+                        occluded: i32,
+                        attributed_pred: bool| match s {
             Breakdown::All => true,
+            Breakdown::Visible => attributed_pred || (0..=1).contains(&occluded),
             Breakdown::Distance { min, max } => distance >= *min && distance < *max,
             Breakdown::Moving => {
                 if attributed_pred {
@@ -476,14 +487,17 @@ pub fn evaluate_waymo(gt: &Frames<GtObject>, pred: &Frames<KittiObject>, cfg: &W
                     .iter()
                     .map(|(g, b)| {
                         let d = cfg.distance.of_center(&b.center());
-                        shards.iter().map(|s| in_shard(s, d, g.moving, false)).collect()
+                        shards
+                            .iter()
+                            .map(|s| in_shard(s, d, g.moving, g.object.occluded, false))
+                            .collect()
                     })
                     .collect();
                 let pred_shards = preds
                     .iter()
                     .map(|(_, b)| {
                         let d = cfg.distance.of_center(&b.center());
-                        shards.iter().map(|s| in_shard(s, d, None, true)).collect()
+                        shards.iter().map(|s| in_shard(s, d, None, 0, true)).collect()
                     })
                     .collect();
                 FramePairs {
@@ -612,6 +626,55 @@ mod tests {
             score,
             ..KittiObject::new_3d(ObjectClass::Car, Box2d::new(0.0, 0.0, 50.0, 50.0), &b)
         }
+    }
+
+    #[test]
+    fn the_visible_breakdown_ignores_largely_occluded_gt_and_the_predictions_on_it() {
+        let key = FrameKey::new("0000", 0);
+        let occluded = |x: f64, z: f64, level: i32| GtObject {
+            object: KittiObject {
+                occluded: level,
+                ..car(x, z, None)
+            },
+            track_id: None,
+            moving: None,
+        };
+        // GT1 visible and found; GT2 largely occluded and found; GT3 largely occluded, a wrong box near it;
+        // GT4 partly occluded and missed; P4 overlaps nothing.
+        let gt = Frames::from([(
+            key.clone(),
+            vec![
+                occluded(0.0, 10.0, 0),
+                occluded(-6.0, 20.0, 2),
+                occluded(6.0, 30.0, 2),
+                occluded(12.0, 40.0, 1),
+            ],
+        )]);
+        let pred = Frames::from([(
+            key,
+            vec![
+                car(0.0, 10.0, Some(0.9)),
+                car(-6.0, 20.0, Some(0.8)),
+                car(8.5, 30.0, Some(0.7)),
+                car(-20.0, 15.0, Some(0.6)),
+            ],
+        )]);
+        let cfg = WaymoConfig {
+            iou_thresholds: vec![0.5],
+            let_config: LetConfig {
+                iou_thresholds: vec![],
+                ..LetConfig::default()
+            },
+            ..WaymoConfig::default()
+        };
+        let report = evaluate_waymo(&gt, &pred, &cfg);
+        let counts = |b: Breakdown| {
+            let r = report.get(&ObjectClass::Car, WaymoMatch::Iou3d, 0.5, &b);
+            r.map(|r| (r.num_gt, r.tp, r.fp))
+        };
+        assert_eq!(counts(Breakdown::All), Some((4, 2, 2)));
+        // Visible: GT1 (TP) and GT4 (FN); P2 on GT2 and P3 near GT3 are ignored, P4 stays a false positive.
+        assert_eq!(counts(Breakdown::Visible), Some((2, 1, 1)));
     }
 
     #[test]

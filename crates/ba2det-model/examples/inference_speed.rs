@@ -48,7 +48,7 @@ fn main() {
         );
         let run = || {
             decode(
-                model.forward(input.clone()),
+                model.forward(input.clone(), &cams),
                 &config,
                 &cams,
                 &DecodeConfig::default(),

@@ -111,8 +111,18 @@ pub struct DetectorConfig {
     pub backbone: BackboneConfig,
     /// Channels of the stride-4 aggregated feature map.
     pub neck_channels: usize,
-    /// Hidden channels of each head.
+    /// Hidden channels of each head (of the shared trunk with [`Self::shared_head`]).
     pub head_channels: usize,
+    /// One 3×3 convolution (+ ReLU) shared by every head, each head then a 1×1 convolution, instead of a 3×3
+    /// convolution per head. Off by default: on the CPU benchmark a 64-channel shared trunk made a step only
+    /// about 13 % faster and was behind at equal steps (LET-AP@0.5 0.096 vs 0.109 after 200 steps).
+    pub shared_head: bool,
+    /// Give the heads each output cell's viewing ray (`(u − cx) / fx`, `(v − cy) / fy` of the cell centre, from
+    /// the image's intrinsics) as two extra input channels. The observation angle α the orientation head
+    /// predicts is `ry − azimuth`; without the ray a translation-invariant network must read the azimuth from
+    /// the car's appearance alone, and after 400 steps on the CPU benchmark it had not: α stayed at its bin
+    /// centres (median yaw error 25°, growing with the azimuth).
+    pub ray_input: bool,
     /// Reference depth in metres: the depth head predicts `ln(depth / depth_reference)`.
     pub depth_reference: f64,
     /// Most objects per image taken into the regression targets (the rest only paint the heatmap).
@@ -138,6 +148,8 @@ impl Default for DetectorConfig {
             backbone: BackboneConfig::default(),
             neck_channels: 64,
             head_channels: 64,
+            shared_head: false,
+            ray_input: true,
             depth_reference: 20.0,
             max_objects: 64,
             batch_norm_momentum: 0.1,

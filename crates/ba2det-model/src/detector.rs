@@ -4,10 +4,15 @@ use burn::prelude::*;
 
 use crate::backbone::Backbone;
 use crate::config::DetectorConfig;
+use ba2det_geom::PinholeCamera;
+use burn::nn::Relu;
+use burn::nn::conv::Conv2d;
+
 use crate::head::{
     BOX2D_CHANNELS, DEPTH_CHANNELS, DIMENSION_CHANNELS, DetectorOutput, HEATMAP_PRIOR_BIAS, Head, HeadConfig,
-    OFFSET_CHANNELS, ORIENTATION_CHANNELS,
+    OFFSET_CHANNELS, ORIENTATION_CHANNELS, hidden_conv,
 };
+use crate::input::{RAY_CHANNELS, ray_map};
 use crate::neck::{Neck, NeckConfig};
 
 impl DetectorConfig {
@@ -20,12 +25,19 @@ impl DetectorConfig {
             panic!("DetectorConfig::init: {e}");
         }
         let m = self.batch_norm_momentum;
+        let head_in = self.neck_channels + if self.ray_input { RAY_CHANNELS } else { 0 };
         let head = |out: usize, bias: f64| {
-            HeadConfig::new(self.neck_channels, self.head_channels, out)
+            HeadConfig::new(head_in, self.head_channels, out)
                 .with_bias_init(bias)
+                .with_own_hidden(!self.shared_head)
                 .init(device)
         };
         Detector {
+            trunk: self
+                .shared_head
+                .then(|| hidden_conv(head_in, self.head_channels, device)),
+            activation: Relu::new(),
+            ray_input: self.ray_input,
             backbone: self.backbone.init(m, device),
             neck: NeckConfig::new(self.backbone.stage_channels.clone(), self.neck_channels)
                 .with_momentum(m)
@@ -45,6 +57,12 @@ impl DetectorConfig {
 pub struct Detector {
     backbone: Backbone,
     neck: Neck,
+    /// The 3×3 convolution shared by every head ([`DetectorConfig::shared_head`]).
+    trunk: Option<Conv2d>,
+    activation: Relu,
+    /// Whether the heads see the cells' viewing rays ([`DetectorConfig::ray_input`]).
+    #[module(skip)]
+    ray_input: bool,
     heatmap: Head,
     box2d: Head,
     offset: Head,
@@ -54,14 +72,37 @@ pub struct Detector {
 }
 
 impl Detector {
-    /// Runs the network on normalised images (see [`crate::input`]).
+    /// Runs the network on normalised images (see [`crate::input`]) taken by `cameras` (one per image, the
+    /// network-input intrinsics: the heads see each cell's viewing ray when [`DetectorConfig::ray_input`]).
     ///
     /// # Shapes
     /// - `images`: `[batch, 3, H, W]` with `H`, `W` the configured input size
     /// - output maps: `[batch, channels, H / 4, W / 4]` (channel layouts in [`crate::head`])
-    pub fn forward(&self, images: Tensor<4>) -> DetectorOutput {
+    ///
+    /// # Panics
+    /// If the number of cameras differs from the batch size.
+    pub fn forward(&self, images: Tensor<4>, cameras: &[PinholeCamera]) -> DetectorOutput {
+        let [batch, _, _, _] = images.dims();
+        assert_eq!(
+            cameras.len(),
+            batch,
+            "Detector::forward: {} cameras for {batch} images",
+            cameras.len()
+        );
+        let device = images.device();
         let features = self.backbone.forward(images); // [batch, c_i, H/2^(i+2), W/2^(i+2)]
         let x = self.neck.forward(features); // [batch, neck_channels, H/4, W/4]
+        let x = if self.ray_input {
+            let [_, _, h, w] = x.dims();
+            let rays = ray_map(cameras, w, h, &device); // [batch, 2, H/4, W/4]
+            Tensor::cat(vec![x, rays], 1) // [batch, neck_channels + 2, H/4, W/4]
+        } else {
+            x
+        };
+        let x = match &self.trunk {
+            Some(trunk) => self.activation.forward(trunk.forward(x)), // [batch, head_channels, H/4, W/4]
+            None => x,
+        };
         DetectorOutput {
             heatmap: self.heatmap.forward(x.clone()), // [batch, classes, H/4, W/4]
             box2d: self.box2d.forward(x.clone()),     // [batch, 4, H/4, W/4]
@@ -76,6 +117,20 @@ impl Detector {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ba2det_geom::Intrinsics;
+
+    fn camera() -> PinholeCamera {
+        PinholeCamera::new(
+            Intrinsics {
+                fx: 40.0,
+                fy: 40.0,
+                cx: 31.5,
+                cy: 15.5,
+            },
+            64,
+            32,
+        )
+    }
 
     #[test]
     fn forward_gives_stride_4_maps_with_the_documented_channels() {
@@ -86,13 +141,38 @@ mod tests {
             ..DetectorConfig::default()
         };
         let model = config.init(&device);
-        let out = model.forward(Tensor::zeros([2, 3, 32, 64], &device));
+        let out = model.forward(Tensor::zeros([2, 3, 32, 64], &device), &[camera(); 2]);
         assert_eq!(out.heatmap.dims(), [2, 1, 8, 16]);
         assert_eq!(out.box2d.dims(), [2, 4, 8, 16]);
         assert_eq!(out.offset.dims(), [2, 2, 8, 16]);
         assert_eq!(out.depth.dims(), [2, 2, 8, 16]);
         assert_eq!(out.dimensions.dims(), [2, 3, 8, 16]);
         assert_eq!(out.orientation.dims(), [2, 12, 8, 16]);
+    }
+
+    #[test]
+    fn a_shared_trunk_gives_the_same_maps_with_fewer_weights() {
+        let device = Device::default();
+        let separate = DetectorConfig {
+            input_width: 64,
+            input_height: 32,
+            ..DetectorConfig::default()
+        };
+        let shared = DetectorConfig {
+            shared_head: true,
+            ..separate.clone()
+        };
+        let (a, b) = (separate.init(&device), shared.init(&device));
+        let images = Tensor::zeros([1, 3, 32, 64], &device);
+        let (oa, ob) = (
+            a.forward(images.clone(), &[camera()]),
+            b.forward(images, &[camera()]),
+        );
+        assert_eq!(oa.heatmap.dims(), ob.heatmap.dims());
+        assert_eq!(oa.orientation.dims(), ob.orientation.dims());
+        // Six 3×3 head convolutions (on the neck's channels and the two ray channels) become one.
+        let per_head = 9 * (64 + RAY_CHANNELS) * 64 + 64;
+        assert_eq!(a.num_params() - b.num_params(), 5 * per_head);
     }
 
     #[test]

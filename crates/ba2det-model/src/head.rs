@@ -1,4 +1,6 @@
-//! The prediction heads on the stride-4 map. Each head is a 3×3 convolution, ReLU and a 1×1 convolution.
+//! The prediction heads on the stride-4 map. Each head is a 3×3 convolution, ReLU and a 1×1 convolution; with
+//! a shared trunk ([`crate::DetectorConfig::shared_head`]) the 3×3 convolution and ReLU are computed once and
+//! each head is its 1×1 convolution.
 //!
 //! Channel layouts (what [`mod@crate::decode`] and [`crate::loss`] read):
 //! - heatmap: one logit per class;
@@ -28,7 +30,7 @@ pub const ORIENTATION_CHANNELS: usize = ORIENTATION_BINS * 3;
 /// Initial bias of the heatmap logits: sigmoid(−2.19) ≈ 0.1, CenterNet's prior.
 pub const HEATMAP_PRIOR_BIAS: f64 = -2.19;
 
-/// One head: 3×3 conv, ReLU, 1×1 conv.
+/// One head: 3×3 conv, ReLU, 1×1 conv (or only the 1×1 conv on a shared trunk).
 #[derive(Config, Debug)]
 pub struct HeadConfig {
     /// Input channels.
@@ -40,15 +42,26 @@ pub struct HeadConfig {
     /// Constant the output bias starts at (the heatmap prior; 0 for regression heads).
     #[config(default = 0.0)]
     pub bias_init: f64,
+    /// Whether the head has its own 3×3 convolution and ReLU; `false` on a shared trunk, where the input
+    /// already has `channels_hidden` channels.
+    #[config(default = true)]
+    pub own_hidden: bool,
+}
+
+/// The 3×3 convolution a head (or the shared trunk) starts with.
+pub fn hidden_conv(channels_in: usize, channels_hidden: usize, device: &Device) -> Conv2d {
+    Conv2dConfig::new([channels_in, channels_hidden], [3, 3])
+        .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+        .init(device)
 }
 
 impl HeadConfig {
     /// Builds the head.
     pub fn init(&self, device: &Device) -> Head {
         Head {
-            hidden: Conv2dConfig::new([self.channels_in, self.channels_hidden], [3, 3])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
-                .init(device),
+            hidden: self
+                .own_hidden
+                .then(|| hidden_conv(self.channels_in, self.channels_hidden, device)),
             activation: Relu::new(),
             output: {
                 let mut conv = Conv2dConfig::new([self.channels_hidden, self.channels_out], [1, 1])
@@ -69,18 +82,20 @@ impl HeadConfig {
 /// A prediction head.
 #[derive(Module, Debug)]
 pub struct Head {
-    hidden: Conv2d,
+    hidden: Option<Conv2d>,
     activation: Relu,
     output: Conv2d,
 }
 
 impl Head {
     /// # Shapes
-    /// - input `[batch, channels_in, h, w]`
+    /// - input `[batch, channels_in, h, w]` (`[batch, channels_hidden, h, w]`, after ReLU, on a shared trunk)
     /// - output `[batch, channels_out, h, w]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.output
-            .forward(self.activation.forward(self.hidden.forward(x)))
+        match &self.hidden {
+            Some(hidden) => self.output.forward(self.activation.forward(hidden.forward(x))),
+            None => self.output.forward(x),
+        }
     }
 }
 

@@ -1,8 +1,39 @@
 //! Network input: how an RGB image becomes the normalised `[3, H, W]` tensor data the detector expects.
 
+use ba2det_geom::PinholeCamera;
 use burn::prelude::*;
 
 use crate::ModelError;
+use crate::config::OUTPUT_STRIDE;
+
+/// Channels of the ray map ([`ray_map`]).
+pub const RAY_CHANNELS: usize = 2;
+
+/// The viewing ray of every stride-4 output cell of each image: `(u − cx) / fx` and `(v − cy) / fy` at the
+/// cell centre (input pixel `4·x + 1.5`, `4·y + 1.5`), from the image's network-input camera.
+///
+/// # Shapes
+/// - output `[cameras.len(), 2, height, width]` (`width`, `height`: the output map size)
+pub fn ray_map(cameras: &[PinholeCamera], width: usize, height: usize, device: &Device) -> Tensor<4> {
+    let plane = width * height;
+    let mut values = vec![0.0f32; cameras.len() * RAY_CHANNELS * plane];
+    let centre = |i: usize| (i * OUTPUT_STRIDE) as f64 + 0.5 * (OUTPUT_STRIDE as f64 - 1.0);
+    for (c, camera) in cameras.iter().enumerate() {
+        let k = &camera.intrinsics;
+        let base = c * RAY_CHANNELS * plane;
+        for y in 0..height {
+            let ry = ((centre(y) - k.cy) / k.fy) as f32;
+            for x in 0..width {
+                values[base + y * width + x] = ((centre(x) - k.cx) / k.fx) as f32;
+                values[base + plane + y * width + x] = ry;
+            }
+        }
+    }
+    Tensor::from_data(
+        TensorData::new(values, [cameras.len(), RAY_CHANNELS, height, width]),
+        device,
+    )
+}
 
 /// Per-channel mean (RGB, 0–1 scale) subtracted from the input (ImageNet's).
 pub const IMAGE_MEAN: [f32; 3] = [0.485, 0.456, 0.406];
@@ -59,4 +90,44 @@ pub fn batch_tensor(
         TensorData::new(values, [images.len(), 3, height, width]),
         device,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ba2det_geom::Intrinsics;
+    use nalgebra::Point2;
+
+    #[test]
+    fn the_ray_map_holds_each_cells_viewing_ray_and_mirrors_with_the_camera() {
+        let camera = PinholeCamera::new(
+            Intrinsics {
+                fx: 200.0,
+                fy: 190.0,
+                cx: 170.0,
+                cy: 70.0,
+            },
+            384,
+            128,
+        );
+        let (w, h) = (96, 32);
+        let cameras = [camera, camera.flipped_horizontally()];
+        let map: Vec<f32> = ray_map(&cameras, w, h, &Device::default())
+            .into_data()
+            .try_into_vec_as::<f32>()
+            .unwrap();
+        let at = |image: usize, channel: usize, x: usize, y: usize| {
+            map[((image * RAY_CHANNELS + channel) * h + y) * w + x] as f64
+        };
+        for (x, y) in [(0, 0), (17, 5), (95, 31)] {
+            // The cell centre's pixel, back-projected: the ray map is the normalised image coordinate.
+            let pixel = Point2::new(4.0 * x as f64 + 1.5, 4.0 * y as f64 + 1.5);
+            let ray = camera.ray(&pixel);
+            assert!((at(0, 0, x, y) - ray.x / ray.z).abs() < 1e-5, "cell ({x}, {y})");
+            assert!((at(0, 1, x, y) - ray.y / ray.z).abs() < 1e-5, "cell ({x}, {y})");
+            // The mirrored camera sees the mirrored ray at the mirrored cell.
+            assert!((at(1, 0, w - 1 - x, y) + at(0, 0, x, y)).abs() < 1e-5);
+            assert!((at(1, 1, w - 1 - x, y) - at(0, 1, x, y)).abs() < 1e-5);
+        }
+    }
 }

@@ -346,17 +346,18 @@ fn masked_l1(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<2>, count: f64) ->
 }
 
 impl Detector {
-    /// Forward pass and loss against `targets`.
+    /// Forward pass (images taken by `cameras`, see [`Detector::forward`]) and loss against `targets`.
     ///
     /// # Shapes
     /// - `images`: `[batch, 3, H, W]`
     pub fn forward_loss(
         &self,
         images: Tensor<4>,
+        cameras: &[ba2det_geom::PinholeCamera],
         targets: &DetectionTargets,
         config: &DetectorConfig,
     ) -> DetectionLoss {
-        detection_loss(self.forward(images), targets, config)
+        detection_loss(self.forward(images, cameras), targets, config)
     }
 }
 

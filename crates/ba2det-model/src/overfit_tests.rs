@@ -103,6 +103,7 @@ fn the_detector_overfits_a_few_frames_and_then_finds_their_cars() {
         })
         .collect();
     let batch = batch_tensor(&images, W, H, &device).unwrap();
+    let cams = vec![camera; frames.len()];
     let batch_targets = DetectionTargets::from_images(&targets, &device);
 
     device.seed(7);
@@ -111,7 +112,7 @@ fn the_detector_overfits_a_few_frames_and_then_finds_their_cars() {
     let mut first = None;
     let mut last = 0.0;
     for step in 0..STEPS {
-        let loss = model.forward_loss(batch.clone(), &batch_targets, &config);
+        let loss = model.forward_loss(batch.clone(), &cams, &batch_targets, &config);
         let value = loss.total.clone().into_scalar::<f32>() as f64;
         assert!(value.is_finite(), "step {step}: loss {value}");
         // The depth term can go negative (its log-scale), so the heatmap term measures progress.
@@ -129,8 +130,7 @@ fn the_detector_overfits_a_few_frames_and_then_finds_their_cars() {
     );
 
     let model = model.valid();
-    let out = model.forward(batch_tensor(&images, W, H, &Device::default()).unwrap());
-    let cams = vec![camera; frames.len()];
+    let out = model.forward(batch_tensor(&images, W, H, &Device::default()).unwrap(), &cams);
     let decoded = decode(
         out,
         &config,

@@ -29,11 +29,13 @@ fn one_step(
         data: crate::DataConfig::default(),
     };
     let batch = batcher.batch(items, &device).unwrap();
-    let loss = model.forward_loss(batch.images.clone(), &batch.targets, config);
+    let loss = model.forward_loss(batch.images.clone(), &batch.cameras, &batch.targets, config);
     let before = loss.values()[0];
     let grads = GradientsParams::from_grads(loss.total.backward(), &model);
     let model = AdamWConfig::new().init().step(1e-3, model, grads);
-    let after = model.forward_loss(batch.images, &batch.targets, config).values()[0];
+    let after = model
+        .forward_loss(batch.images, &batch.cameras, &batch.targets, config)
+        .values()[0];
     (before, after)
 }
 

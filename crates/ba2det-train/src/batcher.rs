@@ -180,6 +180,8 @@ pub struct LoadedItem {
 pub struct DetectionBatch {
     /// `[batch, 3, H, W]` normalised images.
     pub images: Tensor<4>,
+    /// Each image's network-input camera (the detector's ray input and decoding use it).
+    pub cameras: Vec<PinholeCamera>,
     /// The targets.
     pub targets: DetectionTargets,
 }
@@ -240,6 +242,7 @@ impl DetectionBatcher {
         let targets: Vec<ImageTargets> = items.iter().map(|i| i.targets.clone()).collect();
         Ok(DetectionBatch {
             images,
+            cameras: items.iter().map(|i| i.camera).collect(),
             targets: DetectionTargets::from_images(&targets, device),
         })
     }

@@ -74,7 +74,12 @@ impl Predictor {
             &self.device,
         )?;
         let cameras: Vec<PinholeCamera> = prepared.iter().map(|p| p.camera).collect();
-        let dets = decode(self.model.forward(batch), &self.config, &cameras, decode_config)?;
+        let dets = decode(
+            self.model.forward(batch, &cameras),
+            &self.config,
+            &cameras,
+            decode_config,
+        )?;
         Ok(dets
             .iter()
             .zip(&prepared)

@@ -302,7 +302,7 @@ pub fn train_detector(
                 continue;
             }
             let batch = batcher.batch(&loaded, &train_device)?;
-            let loss = model.forward_loss(batch.images, &batch.targets, &config.model);
+            let loss = model.forward_loss(batch.images, &batch.cameras, &batch.targets, &config.model);
             let values = loss.values();
             if values.iter().any(|v| !v.is_finite()) {
                 return Err(TrainError::NonFiniteLoss {

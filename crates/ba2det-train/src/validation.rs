@@ -62,11 +62,10 @@ pub fn predict_items(
             .map(|i| batcher.load(i, None))
             .collect::<Result<_, _>>()?;
         let batch = batcher.batch(&loaded, device)?;
-        let cameras: Vec<_> = loaded.iter().map(|l| l.camera).collect();
         let dets = decode(
-            model.forward(batch.images),
+            model.forward(batch.images, &batch.cameras),
             &batcher.model,
-            &cameras,
+            &batch.cameras,
             decode_config,
         )?;
         for (d, l) in dets.iter().zip(&loaded) {

@@ -109,7 +109,17 @@ fn a_diverging_run_stops_naming_the_step_and_keeps_the_last_good_checkpoint() {
     assert!(!run.join("checkpoints/epoch-002").exists());
     let (model, saved) = load_checkpoint(&good, &device).unwrap();
     assert_eq!(saved, diverging.model);
-    let out = model.forward(Tensor::zeros([1, 3, 64, 128], &device));
+    let camera = ba2det_geom::PinholeCamera::new(
+        ba2det_geom::Intrinsics {
+            fx: 70.0,
+            fy: 70.0,
+            cx: 63.5,
+            cy: 31.5,
+        },
+        128,
+        64,
+    );
+    let out = model.forward(Tensor::zeros([1, 3, 64, 128], &device), &[camera]);
     let heat: Vec<f32> = out.heatmap.into_data().try_into_vec_as::<f32>().unwrap();
     assert!(
         heat.iter().all(|v| v.is_finite()),
