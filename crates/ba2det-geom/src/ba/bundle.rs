@@ -1,7 +1,7 @@
 //! Sparse Levenberg–Marquardt bundle adjustment in `f64`: robust (Huber) reprojection residuals, the point
 //! blocks eliminated by the Schur complement so that only the reduced camera system (6 × free cameras) is
 //! factorised, poses optionally held fixed. The reduced system is stored and factorised by its envelope
-//! ([`crate::ba::envelope`]): in camera order a driving sequence's system is banded, so a 1000-frame global
+//! (the private `ba::envelope` module): in camera order a driving sequence's system is banded, so a 1000-frame global
 //! adjustment costs megabytes and a fraction of a second per step instead of a dense 6000 × 6000 Cholesky. Pass
 //! the poses in time order to keep the band narrow (any order is correct, only slower).
 //!
