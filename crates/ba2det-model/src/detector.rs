@@ -1,13 +1,12 @@
-//! The detector network: backbone → neck (stride 4) → heads.
+//! The detector network: backbone → neck (stride 4) → the cells' viewing rays appended → heads.
 
+use ba2det_geom::PinholeCamera;
+use burn::nn::Relu;
+use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
 use crate::backbone::Backbone;
 use crate::config::DetectorConfig;
-use ba2det_geom::PinholeCamera;
-use burn::nn::Relu;
-use burn::nn::conv::Conv2d;
-
 use crate::head::{
     BOX2D_CHANNELS, DEPTH_CHANNELS, DIMENSION_CHANNELS, DetectorOutput, HEATMAP_PRIOR_BIAS, Head, HeadConfig,
     OFFSET_CHANNELS, ORIENTATION_CHANNELS, hidden_conv,

@@ -1,4 +1,5 @@
-//! Network input: how an RGB image becomes the normalised `[3, H, W]` tensor data the detector expects.
+//! Network input: how an RGB image becomes the normalised `[3, H, W]` tensor data the detector expects, and the
+//! map of viewing rays ([`ray_map`]) its heads see beside the features.
 
 use ba2det_geom::PinholeCamera;
 use burn::prelude::*;

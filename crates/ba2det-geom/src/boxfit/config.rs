@@ -70,13 +70,7 @@ impl CompletenessConfig {
                 (0.0..=1.0).contains(&self.min_agreement),
             ),
         ];
-        match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
-            Some((what, v, _)) => Err(crate::GeometryError::Invalid {
-                what,
-                value: format!("{v}"),
-            }),
-            None => Ok(()),
-        }
+        super::agreement::first_invalid(&checks)
     }
 }
 
