@@ -628,6 +628,26 @@ mod tests {
         }
     }
 
+    /// The Waymo-style report at 3D IoU 0.5 only (no LET matching).
+    fn iou3d_report(gt: &Frames<GtObject>, pred: &Frames<KittiObject>) -> WaymoReport {
+        let cfg = WaymoConfig {
+            iou_thresholds: vec![0.5],
+            let_config: LetConfig {
+                iou_thresholds: vec![],
+                ..LetConfig::default()
+            },
+            ..WaymoConfig::default()
+        };
+        evaluate_waymo(gt, pred, &cfg)
+    }
+
+    /// `(num_gt, tp, fp)` of cars at 3D IoU 0.5 in breakdown `b`, if the report has it.
+    fn iou3d_counts(report: &WaymoReport, b: Breakdown) -> Option<(usize, usize, usize)> {
+        report
+            .get(&ObjectClass::Car, WaymoMatch::Iou3d, 0.5, &b)
+            .map(|r| (r.num_gt, r.tp, r.fp))
+    }
+
     #[test]
     fn the_visible_breakdown_ignores_largely_occluded_gt_and_the_predictions_on_it() {
         let key = FrameKey::new("0000", 0);
@@ -659,19 +679,8 @@ mod tests {
                 car(-20.0, 15.0, Some(0.6)),
             ],
         )]);
-        let cfg = WaymoConfig {
-            iou_thresholds: vec![0.5],
-            let_config: LetConfig {
-                iou_thresholds: vec![],
-                ..LetConfig::default()
-            },
-            ..WaymoConfig::default()
-        };
-        let report = evaluate_waymo(&gt, &pred, &cfg);
-        let counts = |b: Breakdown| {
-            let r = report.get(&ObjectClass::Car, WaymoMatch::Iou3d, 0.5, &b);
-            r.map(|r| (r.num_gt, r.tp, r.fp))
-        };
+        let report = iou3d_report(&gt, &pred);
+        let counts = |b: Breakdown| iou3d_counts(&report, b);
         assert_eq!(counts(Breakdown::All), Some((4, 2, 2)));
         // Visible: GT1 (TP) and GT4 (FN); P2 on GT2 and P3 near GT3 are ignored, P4 stays a false positive.
         assert_eq!(counts(Breakdown::Visible), Some((2, 1, 1)));
@@ -704,19 +713,8 @@ mod tests {
                 car(0.0, 70.0, Some(0.5)),
             ],
         )]);
-        let cfg = WaymoConfig {
-            iou_thresholds: vec![0.5],
-            let_config: LetConfig {
-                iou_thresholds: vec![],
-                ..LetConfig::default()
-            },
-            ..WaymoConfig::default()
-        };
-        let report = evaluate_waymo(&gt, &pred, &cfg);
-        let counts = |b: Breakdown| {
-            let r = report.get(&ObjectClass::Car, WaymoMatch::Iou3d, 0.5, &b);
-            r.map(|r| (r.num_gt, r.tp, r.fp))
-        };
+        let report = iou3d_report(&gt, &pred);
+        let counts = |b: Breakdown| iou3d_counts(&report, b);
         assert_eq!(counts(Breakdown::All), Some((2, 1, 2)));
         assert_eq!(
             counts(Breakdown::Distance { min: 0.0, max: 30.0 }),

@@ -151,16 +151,7 @@ mod tests {
             burn::tensor::Distribution::Normal(0.0, 1.0),
             &device,
         );
-        let camera = ba2det_geom::PinholeCamera::new(
-            ba2det_geom::Intrinsics {
-                fx: 40.0,
-                fy: 40.0,
-                cx: 31.5,
-                cy: 15.5,
-            },
-            64,
-            32,
-        );
+        let camera = crate::detector::tests::camera();
         let a = model
             .forward(x.clone(), &[camera])
             .heatmap

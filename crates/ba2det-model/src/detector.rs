@@ -114,11 +114,12 @@ impl Detector {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use ba2det_geom::Intrinsics;
 
-    fn camera() -> PinholeCamera {
+    /// A camera of the 64×32 test input.
+    pub(crate) fn camera() -> PinholeCamera {
         PinholeCamera::new(
             Intrinsics {
                 fx: 40.0,
