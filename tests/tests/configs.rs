@@ -51,3 +51,24 @@ fn every_config_file_parses_into_its_typed_config() {
         "expected the detector and pseudo-label configs, checked {checked:?}"
     );
 }
+
+#[test]
+fn the_whole_method_benchmark_trains_the_detector_benchmark_detector() {
+    let detector =
+        ba2det_train::config::TrainingConfig::from_toml_file(&configs_dir().join("detector_cpu_synth.toml"))
+            .expect("detector_cpu_synth.toml parses");
+    let whole = ba2det_train::Ba2detConfig::from_toml_file(&configs_dir().join("ba2det_cpu_synth.toml"))
+        .expect("ba2det_cpu_synth.toml parses");
+    let mut expected = detector.clone();
+    // The demo fills in the sequences; the rest must match, so the 100 % GT run is the detector benchmark.
+    expected.data.train_sequences = whole.detector.data.train_sequences.clone();
+    expected.data.val_sequences = whole.detector.data.val_sequences.clone();
+    assert_eq!(whole.detector, expected);
+    let synth = &whole.demo.synth;
+    assert_eq!(
+        (synth.seed, synth.sequences, synth.frames, synth.scale),
+        (1, 10, 100, 1.0)
+    );
+    assert_eq!(whole.demo.held_out_sequences, 2);
+    assert_eq!(detector.data.val_sequences, ["0008", "0009"]);
+}

@@ -24,10 +24,7 @@ fn one_step(
     let device = device.clone().autodiff();
     let mut model = config.init(&device);
     load_weights(&mut model, weights).unwrap();
-    let batcher = DetectionBatcher {
-        model: config.clone(),
-        data: crate::DataConfig::default(),
-    };
+    let batcher = DetectionBatcher::new(config.clone(), crate::DataConfig::default());
     let batch = batcher.batch(items, &device).unwrap();
     let loss = model.forward_loss(batch.images.clone(), &batch.cameras, &batch.targets, config);
     let before = loss.values()[0];
@@ -52,10 +49,7 @@ fn a_training_step_gives_the_same_loss_on_every_backend() {
         head_channels: 16,
         ..DetectorConfig::default()
     };
-    let batcher = DetectionBatcher {
-        model: config.clone(),
-        data: crate::DataConfig::default(),
-    };
+    let batcher = DetectionBatcher::new(config.clone(), crate::DataConfig::default());
     let items: Vec<LoadedItem> = frames
         .items()
         .iter()

@@ -118,6 +118,8 @@ pub struct DataConfig {
     pub batch_size: usize,
     /// Augmentation.
     pub augment: AugmentConfig,
+    /// Decoded, resized training images kept in memory between epochs, MiB (0: decode every time).
+    pub image_cache_mib: usize,
 }
 
 impl Default for DataConfig {
@@ -130,6 +132,7 @@ impl Default for DataConfig {
             max_depth: 75.0,
             batch_size: 8,
             augment: AugmentConfig::default(),
+            image_cache_mib: 2048,
         }
     }
 }

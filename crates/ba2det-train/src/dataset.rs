@@ -288,10 +288,7 @@ mod tests {
         // The other frame has no label lines: none of frame 0's leak into it.
         assert!(set.items()[1].objects.is_empty());
 
-        let batcher = crate::batcher::DetectionBatcher {
-            model: model.clone(),
-            data: crate::DataConfig::default(),
-        };
+        let batcher = crate::batcher::DetectionBatcher::new(model.clone(), crate::DataConfig::default());
         let loaded = batcher.load(item, None).unwrap();
         let objects = &loaded.targets.objects;
         let center3d = objects

@@ -114,10 +114,14 @@ pub fn evaluate_detector(
     let items = DetectionDataset::from_tracking(&dataset, sequences, frame_step, false)?
         .items()
         .to_vec();
-    let batcher = DetectionBatcher {
-        model: model_config,
-        data: DataConfig::default(),
-    };
+    let batcher = DetectionBatcher::new(
+        model_config,
+        // Each held-out image is read once: nothing to cache.
+        DataConfig {
+            image_cache_mib: 0,
+            ..DataConfig::default()
+        },
+    );
     let predictions = predict_items(&model, &batcher, &items, decode, 4, device)?;
     Ok(HeldOutEvaluation {
         metrics: detector_metrics(&items, &predictions, max_distance),

@@ -244,10 +244,7 @@ pub fn train_detector(
     if let Some(max) = config.max_steps {
         total_steps = total_steps.min(max);
     }
-    let batcher = DetectionBatcher {
-        model: config.model.clone(),
-        data: config.data.clone(),
-    };
+    let batcher = DetectionBatcher::new(config.model.clone(), config.data.clone());
     let loss_header = format!("step,epoch,learning_rate,{}", LOSS_NAMES.join(","));
     let (mut log_rows, mut val_rows) = if options.resume {
         (
