@@ -7,6 +7,10 @@
 //! - always: `json/SEQ/NAME.json` (the detections), `overlay/SEQ/NAME.png` (3D boxes drawn in the image) and
 //!   `bev/SEQ/NAME.png` (bird's-eye view), unless `--no-pictures`.
 //!
+//! Scores are the heatmap score times the depth confidence `exp(−a·σ − b·σ/z)` of `DecodeConfig::default()`
+//! (`--depth-confidence-per-metre`, `--depth-confidence-relative`; 0 and 0 give the heatmap score), except
+//! with `--video`, where they stay heatmap scores for the tracker's score filter unless the flags are given.
+//!
 //! Plain images carry no calibration: give `--calib` (a KITTI calib file; P2 is used), otherwise a KITTI-like
 //! camera is assumed (f = 721.5 px scaled to the image width, principal point at the centre) with a warning.
 //!
@@ -54,6 +58,15 @@ pub struct Args {
     /// Lowest score drawn in the pictures.
     #[arg(long, default_value_t = 0.3)]
     pub draw_threshold: f64,
+    /// Weight `a` of the depth uncertainty σ (metres) in the score, `heatmap · exp(−a·σ − b·σ/z)`. Default:
+    /// `DecodeConfig::default()`'s (0.3), or 0 with `--video`, whose tracker score filter is set on heatmap
+    /// scores.
+    #[arg(long)]
+    pub depth_confidence_per_metre: Option<f64>,
+    /// Weight `b` of the relative depth uncertainty σ/z in the score (see above). Default:
+    /// `DecodeConfig::default()`'s (10), or 0 with `--video`.
+    #[arg(long)]
+    pub depth_confidence_relative: Option<f64>,
     /// Peaks decoded per image.
     #[arg(long, default_value_t = DecodeConfig::default().top_k)]
     pub top_k: usize,
@@ -376,10 +389,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let device = ba2det_train::default_device();
     let predictor = Predictor::load(&args.weights, &device)
         .with_context(|| format!("loading {}", args.weights.display()))?;
+    let base = if args.video {
+        DecodeConfig::heatmap_only()
+    } else {
+        DecodeConfig::default()
+    };
     let decode = DecodeConfig {
         top_k: args.top_k,
         score_threshold: args.score_threshold,
+        depth_confidence_per_metre: args
+            .depth_confidence_per_metre
+            .unwrap_or(base.depth_confidence_per_metre),
+        depth_confidence_relative: args
+            .depth_confidence_relative
+            .unwrap_or(base.depth_confidence_relative),
     };
+    decode.validate().map_err(anyhow::Error::msg)?;
     if args.video {
         return run_video(&args, &predictor, &decode);
     }

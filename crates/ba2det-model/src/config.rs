@@ -123,6 +123,11 @@ pub struct DetectorConfig {
     /// the car's appearance alone, and after 400 steps on the CPU benchmark it had not: α stayed at its bin
     /// centres (median yaw error 25°, growing with the azimuth).
     pub ray_input: bool,
+    /// Give truncated objects — a 3D label whose projected 3D centre lies outside the image — every 3D target,
+    /// assigned at their 2D box centre with the offset reaching out of the image
+    /// ([`crate::targets::Assignment::Truncated3d`]). Off: they train the heatmap and 2D box only, and the
+    /// detector cannot place the nearby cars cut by the image border.
+    pub truncated_3d: bool,
     /// Reference depth in metres: the depth head predicts `ln(depth / depth_reference)`.
     pub depth_reference: f64,
     /// Most objects per image taken into the regression targets (the rest only paint the heatmap).
@@ -150,6 +155,7 @@ impl Default for DetectorConfig {
             head_channels: 64,
             shared_head: false,
             ray_input: true,
+            truncated_3d: true,
             depth_reference: 20.0,
             max_objects: 64,
             batch_norm_momentum: 0.1,

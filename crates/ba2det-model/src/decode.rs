@@ -22,14 +22,23 @@ use crate::targets::bin_center;
 
 /// Decoding settings.
 ///
-/// `Default`: 50 peaks per image, score ≥ 0.1 (the usual CenterNet/MonoFlex evaluation threshold).
+/// `Default`: 50 peaks per image, heatmap score ≥ 0.1 (the usual CenterNet/MonoFlex evaluation threshold), and
+/// the score weighted by the depth confidence `exp(−0.3·σ − 10·σ/z)`. Those two weights were chosen on two
+/// synthetic videos of seed 2 (not the benchmark's): they raised LET-AP@0.5 of cars ≤ 50 m from 48.1 to 50.1 %
+/// and 3D AP@0.5 from 26.4 to 28.9 % for the benchmark detector, and 16.6 → 21.6 % LET-AP for one trained on
+/// pseudo labels. [`DecodeConfig::heatmap_only`] leaves the score alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeConfig {
     /// Peaks taken per image before the score threshold.
     pub top_k: usize,
-    /// Minimum score kept.
+    /// Minimum heatmap score kept (applied before the depth confidence below).
     pub score_threshold: f64,
+    /// Weight `a` of the depth uncertainty σ (metres) in the score: a detection's score is its heatmap score
+    /// times `exp(−a·σ − b·σ/z)` (GUPNet's depth confidence is `a = 1, b = 0`). `0`: σ plays no part.
+    pub depth_confidence_per_metre: f64,
+    /// Weight `b` of the relative depth uncertainty σ/z in the score (see above); `0`: none.
+    pub depth_confidence_relative: f64,
 }
 
 impl Default for DecodeConfig {
@@ -37,7 +46,38 @@ impl Default for DecodeConfig {
         Self {
             top_k: 50,
             score_threshold: 0.1,
+            depth_confidence_per_metre: 0.3,
+            depth_confidence_relative: 10.0,
         }
+    }
+}
+
+impl DecodeConfig {
+    /// The defaults with the score left at the heatmap score (no depth confidence): for consumers whose score
+    /// thresholds were set on heatmap scores (the lba stage's tracker, the self-retraining relabelling).
+    pub fn heatmap_only() -> Self {
+        Self {
+            depth_confidence_per_metre: 0.0,
+            depth_confidence_relative: 0.0,
+            ..Self::default()
+        }
+    }
+
+    /// Checks the values.
+    ///
+    /// # Errors
+    /// A message naming the first field that is negative or not finite.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("score_threshold", self.score_threshold),
+            ("depth_confidence_per_metre", self.depth_confidence_per_metre),
+            ("depth_confidence_relative", self.depth_confidence_relative),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("decode.{name} must be finite and ≥ 0, got {v}"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -46,7 +86,7 @@ impl Default for DecodeConfig {
 pub struct Detection {
     /// Class index into [`DetectorConfig::classes`].
     pub class: usize,
-    /// Heatmap score in (0, 1).
+    /// Score in (0, 1]: the heatmap score, times the depth confidence when [`DecodeConfig`] asks for it.
     pub score: f64,
     /// 2D box in network-input pixels.
     pub box2d: Box2d,
@@ -140,6 +180,10 @@ pub fn decode(
             let depth_sigma = (depth[i * 2 + 1] as f64)
                 .clamp(-MAX_LOG_SCALE, MAX_LOG_SCALE)
                 .exp();
+            let score = score
+                * (-settings.depth_confidence_per_metre * depth_sigma
+                    - settings.depth_confidence_relative * depth_sigma / z)
+                    .exp();
             let prior = config.classes[class].prior_hwl;
             let size = |j: usize| {
                 prior[j]
@@ -167,6 +211,8 @@ pub fn decode(
                 depth_sigma,
             });
         }
+        // The depth confidence can reorder the peaks: best first again.
+        dets.sort_by(|a, b| b.score.total_cmp(&a.score));
         result.push(dets);
     }
     Ok(result)
@@ -206,7 +252,7 @@ pub(crate) mod tests {
                 for (ch, v) in o.box2d.iter().enumerate() {
                     put(0, ch, *v);
                 }
-                if o.assignment == Assignment::Center3d {
+                if o.assignment.supervises_3d() {
                     put(1, 0, o.offset[0]);
                     put(1, 1, o.offset[1]);
                     put(2, 0, (o.depth as f64 / config.depth_reference).ln() as f32);
@@ -285,7 +331,7 @@ pub(crate) mod tests {
             })
             .collect();
         let out = ideal_output(&targets, &config, &device);
-        let decoded = decode(out, &config, &cams, &DecodeConfig::default()).unwrap();
+        let decoded = decode(out, &config, &cams, &DecodeConfig::heatmap_only()).unwrap();
         for (cam, dets) in cams.iter().zip(&decoded) {
             assert_eq!(dets.len(), 3, "{dets:#?}");
             for gt in scene() {
@@ -313,6 +359,101 @@ pub(crate) mod tests {
                 assert!(d.score > 0.99, "score {}", d.score);
             }
         }
+    }
+
+    #[test]
+    fn a_truncated_car_decodes_to_its_3d_box_outside_the_image() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let cam = crate::targets::tests::camera();
+        let b3 = Box3d::new(Point3::new(-8.5, 1.6, 8.0), Dimensions::new(1.5, 1.7, 4.1), 1.5);
+        assert!(cam.project(&b3.center()).unwrap().x < 0.0);
+        let label = ObjectLabel {
+            class: 0,
+            box2d: b3.project_to_image(&cam).unwrap(),
+            box3d: Some(b3),
+            heading: Heading::Known,
+        };
+        let t = encode_targets(&config, &cam, &[label]);
+        assert_eq!(t.objects[0].assignment, Assignment::Truncated3d);
+        let dets = decode(
+            ideal_output(&[t], &config, &device),
+            &config,
+            std::slice::from_ref(&cam),
+            &DecodeConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(dets[0].len(), 1, "{:#?}", dets[0]);
+        let d = &dets[0][0];
+        let err = (d.box3d.center() - b3.center()).norm();
+        assert!(
+            err < 1e-3,
+            "centre {} vs {} ({err} m)",
+            d.box3d.center(),
+            b3.center()
+        );
+        let yerr = ba2det_geom::pose::angle_distance(d.box3d.yaw, b3.yaw);
+        assert!(yerr < 1e-4, "yaw {} vs {}", d.box3d.yaw, b3.yaw);
+    }
+
+    #[test]
+    fn the_depth_confidence_weights_the_score_by_the_depth_uncertainty_and_reorders() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let cam = crate::targets::tests::camera();
+        let labels: Vec<ObjectLabel> = scene()
+            .into_iter()
+            .map(|b3| ObjectLabel {
+                class: 0,
+                box2d: b3.project_to_image(&cam).unwrap(),
+                box3d: Some(b3),
+                heading: Heading::Known,
+            })
+            .collect();
+        let t = encode_targets(&config, &cam, &labels);
+        // The ideal output says σ = 1 m everywhere (log-scale 0); give the nearest car σ = e² m instead.
+        let out = ideal_output(std::slice::from_ref(&t), &config, &device);
+        let (w, h) = (config.output_width(), config.output_height());
+        let near = t.objects.iter().find(|o| o.depth == 12.0).unwrap();
+        let mut depth = out.depth.clone().into_data().try_into_vec_as::<f32>().unwrap();
+        depth[h * w + near.cell[1] * w + near.cell[0]] = 2.0;
+        let out = DetectorOutput {
+            depth: Tensor::from_data(TensorData::new(depth, [1, 2, h, w]), &device),
+            ..out
+        };
+        let settings = DecodeConfig {
+            depth_confidence_per_metre: 0.5,
+            depth_confidence_relative: 3.0,
+            ..DecodeConfig::heatmap_only()
+        };
+        let plain = decode(
+            out.clone(),
+            &config,
+            std::slice::from_ref(&cam),
+            &DecodeConfig::heatmap_only(),
+        )
+        .unwrap();
+        let weighted = decode(out, &config, std::slice::from_ref(&cam), &settings).unwrap();
+        assert_eq!(weighted[0].len(), 3);
+        for d in &weighted[0] {
+            let p = plain[0].iter().find(|p| p.box3d == d.box3d).unwrap();
+            let z = d.box3d.center().z;
+            let want = p.score * (-0.5 * d.depth_sigma - 3.0 * d.depth_sigma / z).exp();
+            assert!((d.score - want).abs() < 1e-9, "{} vs {want}", d.score);
+        }
+        // The uncertain near car drops from the top of the list (ideal heatmap scores are all ≈ 1) to the bottom.
+        assert!(
+            (weighted[0][2].box3d.center().z - 12.0).abs() < 1e-3,
+            "{:#?}",
+            weighted[0]
+        );
+        assert!(weighted[0].windows(2).all(|p| p[0].score >= p[1].score));
+        assert!(DecodeConfig::default().validate().is_ok());
+        let bad = DecodeConfig {
+            depth_confidence_relative: -1.0,
+            ..DecodeConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("depth_confidence_relative"));
     }
 
     #[test]

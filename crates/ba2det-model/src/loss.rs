@@ -14,7 +14,7 @@ use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
 use crate::config::DetectorConfig;
 use crate::detector::Detector;
 use crate::head::{DetectorOutput, ORIENTATION_BINS};
-use crate::targets::{Assignment, Heading, ImageTargets, alpha_to_bin, bin_center};
+use crate::targets::{Heading, ImageTargets, alpha_to_bin, bin_center};
 use ba2det_geom::pose::wrap_angle;
 
 /// Focal-loss exponent on the prediction (CenterNet's α).
@@ -143,7 +143,7 @@ impl DetectionTargets {
                 indices[i] = (o.cell[1] * w + o.cell[0]) as i64;
                 mask_2d[i] = 1.0;
                 box2d[i * 4..i * 4 + 4].copy_from_slice(&o.box2d);
-                if o.assignment == Assignment::Center3d {
+                if o.assignment.supervises_3d() {
                     mask_3d[i] = 1.0;
                     modulo_pi[i] = if o.heading == Heading::ModuloPi { 1.0 } else { 0.0 };
                     offset[i * 2..i * 2 + 2].copy_from_slice(&o.offset);

@@ -138,6 +138,7 @@ fn the_detector_overfits_a_few_frames_and_then_finds_their_cars() {
         &DecodeConfig {
             top_k: 20,
             score_threshold: 0.3,
+            ..DecodeConfig::default()
         },
     )
     .unwrap();

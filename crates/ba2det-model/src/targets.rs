@@ -3,8 +3,11 @@
 //! Every labelled object paints a Gaussian peak on its class heatmap and is never background:
 //! - an object with a 3D box whose projected 3D centre lies in the image is assigned at that centre
 //!   ([`Assignment::Center3d`]) and supervises every head;
-//! - an object with only a 2D box — or whose 3D centre projects outside the image — is assigned at its 2D box
-//!   centre ([`Assignment::Center2d`]) and supervises the heatmap and the 2D box head only.
+//! - an object with a 3D box whose projected 3D centre lies outside the image (a truncated object) is assigned
+//!   at its 2D box centre and, with [`DetectorConfig::truncated_3d`], still supervises every head
+//!   ([`Assignment::Truncated3d`]): the offset head then points from that cell to the centre outside the image;
+//! - an object with only a 2D box (or a truncated one without `truncated_3d`) is assigned at its 2D box centre
+//!   ([`Assignment::Center2d`]) and supervises the heatmap and the 2D box head only.
 //!
 //! Coordinates: a pixel `u` of the network input lies at `u / 4` on the stride-4 output; an object's peak cell
 //! is `floor(u / 4)` and the offset head predicts the remaining fraction. Everything here is host-side f64
@@ -52,9 +55,24 @@ impl ObjectLabel {
 pub enum Assignment {
     /// At the projected 3D centre; every head is supervised.
     Center3d,
+    /// At the 2D box centre of a truncated object whose projected 3D centre lies outside the image; every head
+    /// is supervised, the offset reaching out of the image.
+    Truncated3d,
     /// At the 2D box centre; heatmap and 2D box heads only.
     Center2d,
 }
+
+impl Assignment {
+    /// Whether the 3D heads (offset, depth, dimensions, orientation) are supervised.
+    pub fn supervises_3d(self) -> bool {
+        matches!(self, Self::Center3d | Self::Truncated3d)
+    }
+}
+
+/// Largest offset, in output cells along either axis, from a truncated object's 2D box centre to its projected
+/// 3D centre for which it is still given 3D targets (half the default 96-cell output width): beyond it the
+/// centre is so far outside the image that the object's visible part says little about it.
+pub const MAX_TRUNCATED_OFFSET: f64 = 48.0;
 
 /// Regression targets of one object at its peak cell.
 #[derive(Debug, Clone, PartialEq)]
@@ -147,20 +165,22 @@ pub fn encode_targets(
         else {
             continue;
         };
+        let b2 = Point2::new(b.center().x / s, b.center().y / s);
         let projected = label.box3d.as_ref().and_then(|b3| {
             let p = camera.project(&b3.center())?;
-            let inside = p.x >= 0.0
-                && p.y >= 0.0
-                && p.x < config.input_width as f64
-                && p.y < config.input_height as f64;
-            inside.then_some((p, b3))
+            let p = Point2::new(p.x / s, p.y / s);
+            let inside = p.x >= 0.0 && p.y >= 0.0 && p.x < w as f64 && p.y < h as f64;
+            if inside {
+                Some((p, p, b3, Assignment::Center3d))
+            } else {
+                let near =
+                    (p.x - b2.x).abs() <= MAX_TRUNCATED_OFFSET && (p.y - b2.y).abs() <= MAX_TRUNCATED_OFFSET;
+                (config.truncated_3d && near).then_some((b2, p, b3, Assignment::Truncated3d))
+            }
         });
         let (point, assignment) = match projected {
-            Some((p, _)) => (Point2::new(p.x / s, p.y / s), Assignment::Center3d),
-            None => (
-                Point2::new(b.center().x / s, b.center().y / s),
-                Assignment::Center2d,
-            ),
+            Some((at, _, _, a)) => (at, a),
+            None => (b2, Assignment::Center2d),
         };
         let cx = (point.x.floor().max(0.0) as usize).min(w - 1);
         let cy = (point.y.floor().max(0.0) as usize).min(h - 1);
@@ -190,10 +210,10 @@ pub fn encode_targets(
             log_dimensions: [0.0; 3],
             alpha: 0.0,
         };
-        if let Some((_, b3)) = projected {
+        if let Some((_, centre, b3, _)) = projected {
             let prior = config.classes[label.class].prior_hwl;
             let d = b3.dimensions;
-            encoded.offset = [(point.x - fx) as f32, (point.y - fy) as f32];
+            encoded.offset = [(centre.x - fx) as f32, (centre.y - fy) as f32];
             encoded.depth = b3.center().z as f32;
             encoded.log_dimensions = [
                 (d.height / prior[0]).ln() as f32,
@@ -234,6 +254,7 @@ pub(crate) mod tests {
     use super::*;
     use ba2det_geom::{Dimensions, Intrinsics};
     use nalgebra::Point3;
+    use std::f64::consts::FRAC_PI_2;
 
     pub(crate) fn camera() -> PinholeCamera {
         PinholeCamera::new(
@@ -307,11 +328,60 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn a_3d_centre_outside_the_image_falls_back_to_the_2d_centre() {
+    fn a_truncated_car_is_assigned_at_its_2d_centre_with_3d_targets_reaching_out_of_the_image() {
+        let cam = camera();
+        // A car whose centre projects left of the image (u ≈ −21 px) but whose rear is seen.
+        let b3 = Box3d::new(
+            Point3::new(-8.5, 1.6, 8.0),
+            Dimensions::new(1.5, 1.7, 4.1),
+            FRAC_PI_2,
+        );
+        let label = ObjectLabel {
+            class: 0,
+            box2d: b3.project_to_image(&cam).unwrap(),
+            box3d: Some(b3),
+            heading: Heading::Known,
+        };
+        let p = cam.project(&b3.center()).unwrap();
+        assert!(p.x < 0.0, "{p}");
+
+        let config = DetectorConfig::default();
+        let t = encode_targets(&config, &cam, std::slice::from_ref(&label));
+        let o = &t.objects[0];
+        assert_eq!(o.assignment, Assignment::Truncated3d);
+        assert!(o.assignment.supervises_3d());
+        let c = label.box2d.clipped(384, 128).unwrap().center();
+        assert_eq!(o.cell, [(c.x / 4.0) as usize, (c.y / 4.0) as usize]);
+        // The offset leads from the cell to the projected centre outside the image.
+        let (ux, uy) = (
+            (o.cell[0] as f64 + o.offset[0] as f64) * 4.0,
+            (o.cell[1] as f64 + o.offset[1] as f64) * 4.0,
+        );
+        assert!(
+            (ux - p.x).abs() < 1e-3 && (uy - p.y).abs() < 1e-3,
+            "{ux} {uy} vs {p}"
+        );
+        assert_eq!(o.depth, 8.0);
+        assert!((o.alpha as f64 - b3.alpha()).abs() < 1e-6);
+        assert_eq!(t.heatmap[o.cell[1] * t.width + o.cell[0]], 1.0);
+
+        // Without `truncated_3d` the same car trains the 2D heads only.
+        let config = DetectorConfig {
+            truncated_3d: false,
+            ..DetectorConfig::default()
+        };
+        let t = encode_targets(&config, &cam, std::slice::from_ref(&label));
+        assert_eq!(t.objects[0].assignment, Assignment::Center2d);
+        assert!(!t.objects[0].assignment.supervises_3d());
+        assert_eq!((t.objects[0].depth, t.objects[0].offset), (0.0, [0.0, 0.0]));
+    }
+
+    #[test]
+    fn a_3d_centre_far_outside_the_image_falls_back_to_the_2d_centre() {
         let config = DetectorConfig::default();
         let cam = camera();
-        // A truncated car whose centre is left of the image.
-        let b3 = Box3d::new(Point3::new(-18.0, 1.5, 15.0), Dimensions::new(1.5, 1.6, 3.9), 0.0);
+        // The centre projects ≈ 610 px left of the image, more than MAX_TRUNCATED_OFFSET cells from the box.
+        let b3 = Box3d::new(Point3::new(-40.0, 1.5, 10.0), Dimensions::new(1.5, 1.6, 3.9), 0.0);
         let label = ObjectLabel {
             class: 0,
             box2d: Box2d::new(0.0, 50.0, 30.0, 90.0),

@@ -224,6 +224,7 @@ impl TrainingConfig {
     /// A message naming the bad field and value.
     pub fn validate(&self) -> Result<(), String> {
         self.model.validate().map_err(|e| e.to_string())?;
+        self.validation.decode.validate()?;
         if self.data.batch_size == 0 || self.data.train_frame_step == 0 || self.data.val_frame_step == 0 {
             return Err(format!(
                 "data.batch_size/train_frame_step/val_frame_step must be positive, got {}/{}/{}",

@@ -124,6 +124,7 @@ mod tests {
         let decode = DecodeConfig {
             top_k: 3,
             score_threshold: 0.0,
+            ..DecodeConfig::default()
         };
         let dets = detect_sequence(&predictor, &sequence, &decode, 2, false).unwrap();
         assert_eq!(dets.len(), 5);

@@ -55,8 +55,8 @@ pub const RECALL_BEV_IOU: f64 = 0.5;
 
 /// Settings of the `lba` stage after training the detector (`Ba2detConfig::detector` trains it).
 ///
-/// `Default`: the decoder's defaults (top 50, score ≥ 0.1; the tracker's own score filter is
-/// `refine.min_score`), 8 images per forward pass, [`LbaConfig::default`], and
+/// `Default`: [`DecodeConfig::heatmap_only`] (top 50, heatmap score ≥ 0.1, no depth confidence: the tracker's
+/// own score filter `refine.min_score` was set on heatmap scores), 8 images per forward pass, [`LbaConfig::default`], and
 /// [`MergePolicy::FillMissing`] (only GBA lines without a 3D box take a tracked box).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -74,7 +74,7 @@ pub struct LbaStageConfig {
 impl Default for LbaStageConfig {
     fn default() -> Self {
         Self {
-            decode: DecodeConfig::default(),
+            decode: DecodeConfig::heatmap_only(),
             batch_size: 8,
             refine: LbaConfig::default(),
             merge: MergePolicy::FillMissing,

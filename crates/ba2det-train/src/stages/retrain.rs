@@ -49,7 +49,8 @@ pub const UNFILTERED_LABELS_DIR: &str = "labels-unfiltered";
 pub struct RetrainConfig {
     /// Relabel-and-retrain rounds.
     pub rounds: usize,
-    /// Decoding of the detector while relabelling (the tracker's score filter is `refine.min_score`).
+    /// Decoding of the detector while relabelling (default [`DecodeConfig::heatmap_only`]: the tracker's score
+    /// filter `refine.min_score` was set on heatmap scores).
     pub decode: DecodeConfig,
     /// Images per forward pass while relabelling.
     pub batch_size: usize,
@@ -70,7 +71,7 @@ impl Default for RetrainConfig {
     fn default() -> Self {
         Self {
             rounds: 1,
-            decode: DecodeConfig::default(),
+            decode: DecodeConfig::heatmap_only(),
             batch_size: 4,
             refine: LbaConfig::default(),
             epochs: None,
