@@ -281,6 +281,19 @@ pub(crate) mod tests {
         }
     }
 
+    /// Asserts that a decoded box has `gt`'s centre (within 1 mm) and yaw (within 1e-4 rad).
+    fn assert_same_centre_and_yaw(d: &Detection, gt: &Box3d) {
+        let err = (d.box3d.center() - gt.center()).norm();
+        assert!(
+            err < 1e-3,
+            "centre {} vs {} ({err} m)",
+            d.box3d.center(),
+            gt.center()
+        );
+        let yerr = ba2det_geom::pose::angle_distance(d.box3d.yaw, gt.yaw);
+        assert!(yerr < 1e-4, "yaw {} vs {}", d.box3d.yaw, gt.yaw);
+    }
+
     fn scene() -> Vec<Box3d> {
         vec![
             Box3d::new(Point3::new(-3.0, 1.6, 12.0), Dimensions::new(1.5, 1.7, 4.1), 0.4),
@@ -343,17 +356,9 @@ pub(crate) mod tests {
                             .total_cmp(&(b.box3d.center() - gt.center()).norm())
                     })
                     .unwrap();
-                let err = (d.box3d.center() - gt.center()).norm();
-                assert!(
-                    err < 1e-3,
-                    "centre {} vs {} ({err} m)",
-                    d.box3d.center(),
-                    gt.center()
-                );
+                assert_same_centre_and_yaw(d, &gt);
                 let derr = (d.box3d.dimensions.length - gt.dimensions.length).abs();
                 assert!(derr < 1e-4, "length {derr}");
-                let yerr = ba2det_geom::pose::angle_distance(d.box3d.yaw, gt.yaw);
-                assert!(yerr < 1e-4, "yaw {} vs {}", d.box3d.yaw, gt.yaw);
                 let b2 = gt.project_to_image(cam).unwrap();
                 assert!(d.box2d.iou(&b2) > 0.999, "{:?} vs {b2:?}", d.box2d);
                 assert!(d.score > 0.99, "score {}", d.score);
@@ -384,16 +389,7 @@ pub(crate) mod tests {
         )
         .unwrap();
         assert_eq!(dets[0].len(), 1, "{:#?}", dets[0]);
-        let d = &dets[0][0];
-        let err = (d.box3d.center() - b3.center()).norm();
-        assert!(
-            err < 1e-3,
-            "centre {} vs {} ({err} m)",
-            d.box3d.center(),
-            b3.center()
-        );
-        let yerr = ba2det_geom::pose::angle_distance(d.box3d.yaw, b3.yaw);
-        assert!(yerr < 1e-4, "yaw {} vs {}", d.box3d.yaw, b3.yaw);
+        assert_same_centre_and_yaw(&dets[0][0], &b3);
     }
 
     #[test]

@@ -166,21 +166,23 @@ pub fn encode_targets(
             continue;
         };
         let b2 = Point2::new(b.center().x / s, b.center().y / s);
+        // The projected 3D centre (output cells) of a 3D label, and where the object is assigned.
         let projected = label.box3d.as_ref().and_then(|b3| {
             let p = camera.project(&b3.center())?;
-            let p = Point2::new(p.x / s, p.y / s);
-            let inside = p.x >= 0.0 && p.y >= 0.0 && p.x < w as f64 && p.y < h as f64;
-            if inside {
-                Some((p, p, b3, Assignment::Center3d))
-            } else {
-                let near =
-                    (p.x - b2.x).abs() <= MAX_TRUNCATED_OFFSET && (p.y - b2.y).abs() <= MAX_TRUNCATED_OFFSET;
-                (config.truncated_3d && near).then_some((b2, p, b3, Assignment::Truncated3d))
-            }
+            Some((Point2::new(p.x / s, p.y / s), b3))
         });
         let (point, assignment) = match projected {
-            Some((at, _, _, a)) => (at, a),
-            None => (b2, Assignment::Center2d),
+            Some((p, _)) if p.x >= 0.0 && p.y >= 0.0 && p.x < w as f64 && p.y < h as f64 => {
+                (p, Assignment::Center3d)
+            }
+            Some((p, _))
+                if config.truncated_3d
+                    && (p.x - b2.x).abs() <= MAX_TRUNCATED_OFFSET
+                    && (p.y - b2.y).abs() <= MAX_TRUNCATED_OFFSET =>
+            {
+                (b2, Assignment::Truncated3d)
+            }
+            _ => (b2, Assignment::Center2d),
         };
         let cx = (point.x.floor().max(0.0) as usize).min(w - 1);
         let cy = (point.y.floor().max(0.0) as usize).min(h - 1);
@@ -210,7 +212,7 @@ pub fn encode_targets(
             log_dimensions: [0.0; 3],
             alpha: 0.0,
         };
-        if let Some((_, centre, b3, _)) = projected {
+        if let (Some((centre, b3)), true) = (projected, assignment.supervises_3d()) {
             let prior = config.classes[label.class].prior_hwl;
             let d = b3.dimensions;
             encoded.offset = [(centre.x - fx) as f32, (centre.y - fy) as f32];
