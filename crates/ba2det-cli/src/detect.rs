@@ -32,9 +32,9 @@ use ba2det_data::viz::{self, BevCanvas};
 use ba2det_geom::{Intrinsics, PinholeCamera, WorldFromCamera};
 use ba2det_model::DecodeConfig;
 use ba2det_pipeline::lba::LbaConfig;
-use ba2det_train::Predictor;
 use ba2det_train::batcher::load_rgb;
 use ba2det_train::relabel::{detect_sequence, track_sequence};
+use ba2det_train::{Predictor, ScoredObject};
 use image::RgbImage;
 
 /// Arguments of `ba2det-cli detect`.
@@ -52,10 +52,11 @@ pub struct Args {
     /// KITTI calibration file for image/folder input (P2 is used).
     #[arg(long)]
     pub calib: Option<PathBuf>,
-    /// Lowest score written to the label files.
+    /// Lowest heatmap score written to the label files (compared before the depth confidence weights the
+    /// score).
     #[arg(long, default_value_t = DecodeConfig::default().score_threshold)]
     pub score_threshold: f64,
-    /// Lowest score drawn in the pictures.
+    /// Lowest heatmap score drawn in the pictures (the labels drawn beside the boxes give the written score).
     #[arg(long, default_value_t = 0.3)]
     pub draw_threshold: f64,
     /// Weight `a` of the depth uncertainty σ (metres) in the score, `heatmap · exp(−a·σ − b·σ/z)`. Default:
@@ -208,10 +209,15 @@ fn jobs(args: &Args) -> anyhow::Result<(Vec<Job>, bool)> {
     )
 }
 
-/// Overlay: 3D boxes (magenta) and 2D boxes (green) with scores.
-fn overlay(image: &RgbImage, camera: &PinholeCamera, objects: &[KittiObject], threshold: f64) -> RgbImage {
+/// Overlay of the detections with heatmap score ≥ `threshold`: 2D boxes green, 3D boxes magenta, each tagged
+/// with its score and depth.
+fn overlay(image: &RgbImage, camera: &PinholeCamera, scored: &[ScoredObject], threshold: f64) -> RgbImage {
     let mut out = image.clone();
-    for o in objects.iter().filter(|o| o.score.unwrap_or(0.0) >= threshold) {
+    for o in scored
+        .iter()
+        .filter(|s| s.heatmap_score >= threshold)
+        .map(|s| &s.object)
+    {
         viz::draw_box2d(&mut out, &o.bbox, viz::GREEN);
         if let Some(b) = o.box3d() {
             viz::draw_box3d(&mut out, &b, camera, viz::MAGENTA);
@@ -230,12 +236,16 @@ fn overlay(image: &RgbImage, camera: &PinholeCamera, objects: &[KittiObject], th
     out
 }
 
-/// Bird's-eye view: 40 m wide, 0–80 m ahead, 10 m grid.
-fn bev(objects: &[KittiObject], threshold: f64) -> anyhow::Result<RgbImage> {
+/// Bird's-eye view of the detections with heatmap score ≥ `threshold`: 40 m wide, 0–80 m ahead, 10 m grid.
+fn bev(scored: &[ScoredObject], threshold: f64) -> anyhow::Result<RgbImage> {
     let mut canvas = BevCanvas::new((-20.0, 20.0), (0.0, 80.0), 6.0, viz::DARK)?;
     canvas.draw_grid(10.0, viz::GRID);
     canvas.draw_point(0.0, 0.0, 4, viz::WHITE);
-    for o in objects.iter().filter(|o| o.score.unwrap_or(0.0) >= threshold) {
+    for o in scored
+        .iter()
+        .filter(|s| s.heatmap_score >= threshold)
+        .map(|s| &s.object)
+    {
         if let Some(b) = o.box3d() {
             canvas.draw_footprint(&b, viz::MAGENTA);
         }
@@ -343,7 +353,7 @@ fn run_video(args: &Args, predictor: &Predictor, decode: &DecodeConfig) -> anyho
                 .join("json")
                 .join(&name)
                 .join(format!("{:06}.json", frame.index));
-            ba2det_data::io::write_json_atomic(&json, objects)?;
+            ba2det_data::io::write_json_atomic(&json, &objects)?;
             if !args.no_pictures {
                 let in_frame: Vec<&TrackedObject> = lines.iter().filter(|l| l.frame == frame.index).collect();
                 let image = load_rgb(&frame.image_path)?;
@@ -435,15 +445,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .collect();
         let pairs: Vec<(&RgbImage, PinholeCamera)> = images.iter().zip(cameras.iter().copied()).collect();
         let t0 = Instant::now();
-        let detections = predictor.detect(&pairs, &decode)?;
+        let detections = predictor.detect_scored(&pairs, &decode)?;
         model_seconds += t0.elapsed().as_secs_f64();
-        for ((job, (image, camera)), objects) in chunk.iter().zip(&pairs).zip(&detections) {
+        for ((job, (image, camera)), scored) in chunk.iter().zip(&pairs).zip(&detections) {
+            let objects: Vec<KittiObject> = scored.iter().map(|s| s.object.clone()).collect();
             let json = args
                 .out
                 .join("json")
                 .join(&job.sequence)
                 .join(format!("{}.json", job.name));
-            ba2det_data::io::write_json_atomic(&json, objects)?;
+            ba2det_data::io::write_json_atomic(&json, &objects)?;
             if tracking {
                 let seq = tracks.entry(job.sequence.clone()).or_default();
                 seq.extend(objects.iter().map(|o| TrackedObject {
@@ -454,17 +465,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 write_object_labels(
                     &args.out.join("labels").join(format!("{}.txt", job.name)),
-                    objects,
+                    &objects,
                 )?;
             }
             if !args.no_pictures {
                 let name = format!("{}.png", job.name);
-                let over = overlay(image, camera, objects, args.draw_threshold);
+                let over = overlay(image, camera, scored, args.draw_threshold);
                 ba2det_data::io::write_png_atomic(
                     &args.out.join("overlay").join(&job.sequence).join(&name),
                     &over,
                 )?;
-                let bird = bev(objects, args.draw_threshold)?;
+                let bird = bev(scored, args.draw_threshold)?;
                 ba2det_data::io::write_png_atomic(
                     &args.out.join("bev").join(&job.sequence).join(&name),
                     &bird,

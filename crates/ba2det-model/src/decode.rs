@@ -88,6 +88,9 @@ pub struct Detection {
     pub class: usize,
     /// Score in (0, 1]: the heatmap score, times the depth confidence when [`DecodeConfig`] asks for it.
     pub score: f64,
+    /// The heatmap score alone (equal to `score` without the depth confidence): what the score threshold and
+    /// the pictures' draw thresholds compare against.
+    pub heatmap_score: f64,
     /// 2D box in network-input pixels.
     pub box2d: Box2d,
     /// 3D box in the camera frame.
@@ -158,8 +161,8 @@ pub fn decode(
         let mut dets = Vec::new();
         for ki in 0..k {
             let i = bi * k + ki;
-            let score = top[i] as f64;
-            if score < settings.score_threshold {
+            let heatmap_score = top[i] as f64;
+            if heatmap_score < settings.score_threshold {
                 continue;
             }
             let index = flat[i] as usize;
@@ -180,7 +183,7 @@ pub fn decode(
             let depth_sigma = (depth[i * 2 + 1] as f64)
                 .clamp(-MAX_LOG_SCALE, MAX_LOG_SCALE)
                 .exp();
-            let score = score
+            let score = heatmap_score
                 * (-settings.depth_confidence_per_metre * depth_sigma
                     - settings.depth_confidence_relative * depth_sigma / z)
                     .exp();
@@ -206,6 +209,7 @@ pub fn decode(
             dets.push(Detection {
                 class,
                 score,
+                heatmap_score,
                 box2d,
                 box3d,
                 depth_sigma,
@@ -436,6 +440,8 @@ pub(crate) mod tests {
             let z = d.box3d.center().z;
             let want = p.score * (-0.5 * d.depth_sigma - 3.0 * d.depth_sigma / z).exp();
             assert!((d.score - want).abs() < 1e-9, "{} vs {want}", d.score);
+            assert_eq!(d.heatmap_score, p.score);
+            assert_eq!(p.heatmap_score, p.score);
         }
         // The uncertain near car drops from the top of the list (ideal heatmap scores are all ≈ 1) to the bottom.
         assert!(

@@ -384,7 +384,7 @@ pub fn run_demo(
                     e.items[i].sequence,
                     e.items[i].frame
                 );
-                let picture = overlay_picture(&e.items[i], &e.predictions[i], &title)?;
+                let picture = overlay_picture(&e.items[i], &e.predictions[i], &e.heatmap_scores[i], &title)?;
                 let file = format!("overlay-{}.png", run_name(*fraction));
                 write_png_atomic(&out.join(&file), &picture)?;
                 report.pictures.push((

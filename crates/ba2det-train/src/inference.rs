@@ -11,7 +11,7 @@ use image::RgbImage;
 
 use crate::TrainError;
 use crate::batcher::prepare_image;
-use crate::validation::detections_to_kitti;
+use crate::validation::{ScoredObject, detections_to_scored};
 
 /// A loaded detector ready to run.
 #[derive(Debug)]
@@ -50,6 +50,23 @@ impl Predictor {
         images: &[(&RgbImage, PinholeCamera)],
         decode_config: &DecodeConfig,
     ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
+        Ok(self
+            .detect_scored(images, decode_config)?
+            .into_iter()
+            .map(|frame| frame.into_iter().map(|s| s.object).collect())
+            .collect())
+    }
+
+    /// As [`Predictor::detect`], keeping each detection's heatmap score beside its (possibly
+    /// depth-confidence-weighted) score.
+    ///
+    /// # Errors
+    /// [`TrainError::Model`] on readback failures.
+    pub fn detect_scored(
+        &self,
+        images: &[(&RgbImage, PinholeCamera)],
+        decode_config: &DecodeConfig,
+    ) -> Result<Vec<Vec<ScoredObject>>, TrainError> {
         if images.is_empty() {
             return Ok(Vec::new());
         }
@@ -83,7 +100,7 @@ impl Predictor {
         Ok(dets
             .iter()
             .zip(&prepared)
-            .map(|(d, p)| detections_to_kitti(d, &self.config, p.scale))
+            .map(|(d, p)| detections_to_scored(d, &self.config, p.scale))
             .collect())
     }
 }

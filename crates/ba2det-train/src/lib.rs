@@ -36,7 +36,7 @@ pub use error::TrainError;
 pub use inference::Predictor;
 pub use stages::{Ba2detConfig, RunLayout, StageOptions};
 pub use training::{LabelSource, TrainOptions, TrainSummary, train_detector, train_supervised};
-pub use validation::ValidationMetrics;
+pub use validation::{ScoredObject, ValidationMetrics};
 
 #[cfg(all(test, feature = "flex", any(feature = "ndarray", feature = "wgpu")))]
 mod backend_parity;

@@ -23,7 +23,7 @@ use crate::TrainError;
 use crate::batcher::{DetectionBatcher, load_rgb, resized_camera};
 use crate::config::DataConfig;
 use crate::dataset::{DetectionDataset, DetectionItem};
-use crate::validation::{evaluate_items, predict_items};
+use crate::validation::{evaluate_items, predict_items_scored};
 
 /// The BEV / LET IoU threshold of every figure in the report.
 pub const REPORT_IOU: f64 = 0.5;
@@ -93,6 +93,9 @@ pub struct HeldOutEvaluation {
     pub items: Vec<DetectionItem>,
     /// Each frame's predictions.
     pub predictions: Vec<Vec<KittiObject>>,
+    /// The heatmap score of each of `predictions` (their `score` includes the depth confidence when the decode
+    /// config asks for it).
+    pub heatmap_scores: Vec<Vec<f64>>,
 }
 
 /// Runs the checkpoint `weights` on every `frame_step`-th frame of `sequences` of the KITTI tracking folder
@@ -122,11 +125,20 @@ pub fn evaluate_detector(
             ..DataConfig::default()
         },
     );
-    let predictions = predict_items(&model, &batcher, &items, decode, 4, device)?;
+    let scored = predict_items_scored(&model, &batcher, &items, decode, 4, device)?;
+    let heatmap_scores = scored
+        .iter()
+        .map(|frame| frame.iter().map(|s| s.heatmap_score).collect())
+        .collect();
+    let predictions: Vec<Vec<KittiObject>> = scored
+        .into_iter()
+        .map(|frame| frame.into_iter().map(|s| s.object).collect())
+        .collect();
     Ok(HeldOutEvaluation {
         metrics: detector_metrics(&items, &predictions, max_distance),
         items,
         predictions,
+        heatmap_scores,
     })
 }
 
@@ -244,18 +256,21 @@ pub fn label_quality(
 /// Overlays are drawn on the frame enlarged to at least this width, pixels (small synthetic frames stay
 /// readable).
 pub const OVERLAY_MIN_WIDTH: u32 = 900;
-/// Predictions below this score are not drawn.
+/// Predictions whose heatmap score is below this are not drawn. It is compared with the heatmap score, not
+/// with the depth-confidence-weighted score, whose scale depends on how sure the depth head is: a weakly trained
+/// detector's weighted scores can all lie below any fixed threshold.
 pub const OVERLAY_MIN_SCORE: f64 = 0.3;
 
-/// A held-out frame with its ground-truth 2D boxes (green) and the predicted 3D boxes with score ≥
+/// A held-out frame with its ground-truth 2D boxes (green) and the predicted 3D boxes with heatmap score ≥
 /// [`OVERLAY_MIN_SCORE`] (magenta), beside a bird's-eye view of both (GT footprints green, predictions
-/// magenta), titled `title`.
+/// magenta), titled `title`. `heatmap_scores[i]` is the heatmap score of `predictions[i]`.
 ///
 /// # Errors
 /// [`TrainError::Image`] naming the frame when it cannot be read; [`TrainError::Output`] when drawing fails.
 pub fn overlay_picture(
     item: &DetectionItem,
     predictions: &[KittiObject],
+    heatmap_scores: &[f64],
     title: &str,
 ) -> Result<RgbImage, TrainError> {
     let draw_error = |e: viz::VizError| TrainError::Output(format!("drawing the overlay: {e}"));
@@ -288,7 +303,9 @@ pub fn overlay_picture(
     }
     let shown: Vec<&KittiObject> = predictions
         .iter()
-        .filter(|p| p.score.unwrap_or(1.0) >= OVERLAY_MIN_SCORE)
+        .zip(heatmap_scores)
+        .filter(|(_, heat)| **heat >= OVERLAY_MIN_SCORE)
+        .map(|(p, _)| p)
         .collect();
     for p in &shown {
         if let Some(b) = p.box3d() {
@@ -680,5 +697,26 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("missing: the retrain stage is not built yet"), "{md}");
+    }
+
+    #[test]
+    fn the_overlay_draws_predictions_by_their_heatmap_score_not_the_weighted_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut frame = item(Vec::new());
+        frame.image_path = dir.path().join("frame.png");
+        RgbImage::from_pixel(1242, 375, image::Rgb([90, 90, 90]))
+            .save(&frame.image_path)
+            .unwrap();
+        let magenta = |picture: &RgbImage| picture.pixels().filter(|p| **p == viz::MAGENTA).count();
+        // A confident peak whose depth confidence pushed the written score far below the threshold.
+        let mut weak_depth = car(0.0, 15.0);
+        weak_depth.score = Some(0.05);
+        let drawn = overlay_picture(&frame, std::slice::from_ref(&weak_depth), &[0.9], "t").unwrap();
+        assert!(magenta(&drawn) > 100, "{} magenta pixels", magenta(&drawn));
+        // A weak peak is not drawn, whatever its score.
+        let mut weak_peak = car(0.0, 15.0);
+        weak_peak.score = Some(0.9);
+        let hidden = overlay_picture(&frame, std::slice::from_ref(&weak_peak), &[0.1], "t").unwrap();
+        assert_eq!(magenta(&hidden), 0);
     }
 }

@@ -32,13 +32,38 @@ pub fn detections_to_kitti(
     model: &DetectorConfig,
     scale: (f64, f64),
 ) -> Vec<KittiObject> {
+    detections_to_scored(dets, model, scale)
+        .into_iter()
+        .map(|s| s.object)
+        .collect()
+}
+
+/// A detection as a KITTI object of the original image, with the heatmap score its `score` was made from
+/// (the pictures' draw thresholds compare against it, as the decoder's score threshold does).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScoredObject {
+    /// The detection; its `score` is the decoder's (the depth confidence included when asked for).
+    pub object: KittiObject,
+    /// The heatmap score alone.
+    pub heatmap_score: f64,
+}
+
+/// As [`detections_to_kitti`], keeping each detection's heatmap score.
+pub fn detections_to_scored(
+    dets: &[Detection],
+    model: &DetectorConfig,
+    scale: (f64, f64),
+) -> Vec<ScoredObject> {
     dets.iter()
         .filter_map(|d| {
             let class = ObjectClass::parse(&model.classes.get(d.class)?.name)?;
             let bbox = d.box2d.scaled(1.0 / scale.0, 1.0 / scale.1);
-            let mut o = KittiObject::new_3d(class, bbox, &d.box3d);
-            o.score = Some(d.score);
-            Some(o)
+            let mut object = KittiObject::new_3d(class, bbox, &d.box3d);
+            object.score = Some(d.score);
+            Some(ScoredObject {
+                object,
+                heatmap_score: d.heatmap_score,
+            })
         })
         .collect()
 }
@@ -55,6 +80,26 @@ pub fn predict_items(
     batch_size: usize,
     device: &Device,
 ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
+    Ok(
+        predict_items_scored(model, batcher, items, decode_config, batch_size, device)?
+            .into_iter()
+            .map(|frame| frame.into_iter().map(|s| s.object).collect())
+            .collect(),
+    )
+}
+
+/// As [`predict_items`], keeping each detection's heatmap score.
+///
+/// # Errors
+/// As [`predict_items`].
+pub fn predict_items_scored(
+    model: &Detector,
+    batcher: &DetectionBatcher,
+    items: &[DetectionItem],
+    decode_config: &DecodeConfig,
+    batch_size: usize,
+    device: &Device,
+) -> Result<Vec<Vec<ScoredObject>>, TrainError> {
     let mut out = Vec::with_capacity(items.len());
     for chunk in items.chunks(batch_size.max(1)) {
         let loaded: Vec<LoadedItem> = chunk
@@ -69,7 +114,7 @@ pub fn predict_items(
             decode_config,
         )?;
         for (d, l) in dets.iter().zip(&loaded) {
-            out.push(detections_to_kitti(d, &batcher.model, l.scale));
+            out.push(detections_to_scored(d, &batcher.model, l.scale));
         }
     }
     Ok(out)
