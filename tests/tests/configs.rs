@@ -53,16 +53,20 @@ fn every_config_file_parses_into_its_typed_config() {
 }
 
 #[test]
-fn the_whole_method_benchmark_trains_the_detector_benchmark_detector() {
+fn the_whole_method_benchmark_trains_the_detector_benchmark_network() {
     let detector =
         ba2det_train::config::TrainingConfig::from_toml_file(&configs_dir().join("detector_cpu_synth.toml"))
             .expect("detector_cpu_synth.toml parses");
     let whole = ba2det_train::Ba2detConfig::from_toml_file(&configs_dir().join("ba2det_cpu_synth.toml"))
         .expect("ba2det_cpu_synth.toml parses");
     let mut expected = detector.clone();
-    // The demo fills in the sequences; the rest must match, so the 100 % GT run is the detector benchmark.
+    // The demo fills in the sequences. The detector benchmark trains on every 4th frame of 38 videos for more
+    // steps, the whole method on every frame of its 8 reconstructed videos; network, optimiser, augmentation,
+    // decoding and validation must match.
     expected.data.train_sequences = whole.detector.data.train_sequences.clone();
     expected.data.val_sequences = whole.detector.data.val_sequences.clone();
+    expected.data.train_frame_step = whole.detector.data.train_frame_step;
+    expected.epochs = whole.detector.epochs;
     assert_eq!(whole.detector, expected);
     let synth = &whole.demo.synth;
     assert_eq!(
