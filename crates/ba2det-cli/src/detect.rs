@@ -353,7 +353,7 @@ fn run_video(args: &Args, predictor: &Predictor, decode: &DecodeConfig) -> anyho
                 .join("json")
                 .join(&name)
                 .join(format!("{:06}.json", frame.index));
-            ba2det_data::io::write_json_atomic(&json, &objects)?;
+            ba2det_data::io::write_json_atomic(&json, objects)?;
             if !args.no_pictures {
                 let in_frame: Vec<&TrackedObject> = lines.iter().filter(|l| l.frame == frame.index).collect();
                 let image = load_rgb(&frame.image_path)?;
