@@ -11,7 +11,7 @@ use image::RgbImage;
 
 use crate::TrainError;
 use crate::batcher::prepare_image;
-use crate::validation::{ScoredObject, detections_to_scored};
+use crate::validation::{ScoredObject, detections_to_scored, frame_objects};
 
 /// A loaded detector ready to run.
 #[derive(Debug)]
@@ -50,11 +50,7 @@ impl Predictor {
         images: &[(&RgbImage, PinholeCamera)],
         decode_config: &DecodeConfig,
     ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
-        Ok(self
-            .detect_scored(images, decode_config)?
-            .into_iter()
-            .map(|frame| frame.into_iter().map(|s| s.object).collect())
-            .collect())
+        Ok(frame_objects(self.detect_scored(images, decode_config)?))
     }
 
     /// As [`Predictor::detect`], keeping each detection's heatmap score beside its (possibly

@@ -23,7 +23,7 @@ use crate::TrainError;
 use crate::batcher::{DetectionBatcher, load_rgb, resized_camera};
 use crate::config::DataConfig;
 use crate::dataset::{DetectionDataset, DetectionItem};
-use crate::validation::{evaluate_items, predict_items_scored};
+use crate::validation::{evaluate_items, frame_objects, predict_items_scored};
 
 /// The BEV / LET IoU threshold of every figure in the report.
 pub const REPORT_IOU: f64 = 0.5;
@@ -130,10 +130,7 @@ pub fn evaluate_detector(
         .iter()
         .map(|frame| frame.iter().map(|s| s.heatmap_score).collect())
         .collect();
-    let predictions: Vec<Vec<KittiObject>> = scored
-        .into_iter()
-        .map(|frame| frame.into_iter().map(|s| s.object).collect())
-        .collect();
+    let predictions = frame_objects(scored);
     Ok(HeldOutEvaluation {
         metrics: detector_metrics(&items, &predictions, max_distance),
         items,

@@ -26,18 +26,6 @@ pub struct ValidationMetrics {
     pub predictions: usize,
 }
 
-/// Turns detections on the network input back into KITTI objects of the original image.
-pub fn detections_to_kitti(
-    dets: &[Detection],
-    model: &DetectorConfig,
-    scale: (f64, f64),
-) -> Vec<KittiObject> {
-    detections_to_scored(dets, model, scale)
-        .into_iter()
-        .map(|s| s.object)
-        .collect()
-}
-
 /// A detection as a KITTI object of the original image, with the heatmap score its `score` was made from
 /// (the pictures' draw thresholds compare against it, as the decoder's score threshold does).
 #[derive(Debug, Clone, PartialEq)]
@@ -48,7 +36,8 @@ pub struct ScoredObject {
     pub heatmap_score: f64,
 }
 
-/// As [`detections_to_kitti`], keeping each detection's heatmap score.
+/// Turns detections on the network input back into KITTI objects of the original image, each with its heatmap
+/// score.
 pub fn detections_to_scored(
     dets: &[Detection],
     model: &DetectorConfig,
@@ -80,12 +69,22 @@ pub fn predict_items(
     batch_size: usize,
     device: &Device,
 ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
-    Ok(
-        predict_items_scored(model, batcher, items, decode_config, batch_size, device)?
-            .into_iter()
-            .map(|frame| frame.into_iter().map(|s| s.object).collect())
-            .collect(),
-    )
+    Ok(frame_objects(predict_items_scored(
+        model,
+        batcher,
+        items,
+        decode_config,
+        batch_size,
+        device,
+    )?))
+}
+
+/// Each frame's objects, without their heatmap scores.
+pub fn frame_objects(frames: Vec<Vec<ScoredObject>>) -> Vec<Vec<KittiObject>> {
+    frames
+        .into_iter()
+        .map(|frame| frame.into_iter().map(|s| s.object).collect())
+        .collect()
 }
 
 /// As [`predict_items`], keeping each detection's heatmap score.
