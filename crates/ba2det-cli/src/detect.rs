@@ -68,9 +68,18 @@ pub struct Args {
     /// `DecodeConfig::default()`'s (10), or 0 with `--video`.
     #[arg(long)]
     pub depth_confidence_relative: Option<f64>,
-    /// Peaks decoded per image.
-    #[arg(long, default_value_t = DecodeConfig::default().top_k)]
-    pub top_k: usize,
+    /// Candidates decoded per image. Default: `DecodeConfig::default()`'s (100), or 50 with `--video`, whose
+    /// tracker was set on 3×3 max-pool peaks (`DecodeConfig::heatmap_only`).
+    #[arg(long)]
+    pub top_k: Option<usize>,
+    /// Side of the max-pool window that finds heatmap peaks (odd; 1: every cell is a candidate). Default: 1,
+    /// or 3 with `--video`.
+    #[arg(long)]
+    pub peak_window: Option<usize>,
+    /// Drop a detection whose bird's-eye-view IoU with a better-scored one exceeds this (1: no such
+    /// suppression). Default: 0.1, or 1 with `--video`.
+    #[arg(long)]
+    pub bev_nms_iou: Option<f64>,
     /// Images per forward pass.
     #[arg(long, default_value_t = 4)]
     pub batch_size: usize,
@@ -405,7 +414,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         DecodeConfig::default()
     };
     let decode = DecodeConfig {
-        top_k: args.top_k,
+        top_k: args.top_k.unwrap_or(base.top_k),
         score_threshold: args.score_threshold,
         depth_confidence_per_metre: args
             .depth_confidence_per_metre
@@ -413,6 +422,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         depth_confidence_relative: args
             .depth_confidence_relative
             .unwrap_or(base.depth_confidence_relative),
+        peak_window: args.peak_window.unwrap_or(base.peak_window),
+        bev_nms_iou: args.bev_nms_iou.unwrap_or(base.bev_nms_iou),
     };
     decode.validate().map_err(anyhow::Error::msg)?;
     if args.video {

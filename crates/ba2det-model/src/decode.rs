@@ -1,11 +1,13 @@
-//! Decoding: heatmap peaks → 2D and 3D boxes in each image's camera frame.
+//! Decoding: heatmap candidates → 2D and 3D boxes in each image's camera frame.
 //!
-//! Peaks are found with a 3×3 max-pool "NMS" (a cell is kept when it equals the max of its neighbourhood) and
-//! a top-K over all classes and cells — plain tensor ops that every backend has (burn-vision's ops panic on
-//! ndarray and there is no peak op). Only the K peaks' values are then read to the host, where the f32 head
-//! outputs become f64 geometry through the image's [`PinholeCamera`], so images with different calibrations
-//! decode correctly.
+//! Candidates are the top-K cells over all classes, optionally only those that are the maximum of their
+//! neighbourhood (a max-pool "NMS", [`DecodeConfig::peak_window`]) — plain tensor ops that every backend
+//! has (burn-vision's ops panic on ndarray and there is no peak op). Only the K candidates' values are then
+//! read to the host, where the f32 head outputs become f64 geometry through the image's [`PinholeCamera`], so
+//! images with different calibrations decode correctly. A greedy bird's-eye-view NMS of the rotated 3D boxes
+//! follows on the host ([`DecodeConfig::bev_nms_iou`]; burn-vision's NMS takes axis-aligned 2D boxes).
 
+use ba2det_geom::iou::bev_iou;
 use ba2det_geom::{Box2d, Box3d, Dimensions, PinholeCamera, yaw_from_alpha};
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
@@ -22,15 +24,26 @@ use crate::targets::bin_center;
 
 /// Decoding settings.
 ///
-/// `Default`: 50 peaks per image, heatmap score ≥ 0.1 (the usual CenterNet/MonoFlex evaluation threshold), and
-/// the score weighted by the depth confidence `exp(−0.3·σ − 10·σ/z)`. Those two weights were chosen on two
-/// synthetic videos of seed 2 (not the benchmark's): they raised LET-AP@0.5 of cars ≤ 50 m from 48.1 to 50.1 %
-/// and 3D AP@0.5 from 26.4 to 28.9 % for the benchmark detector, and 16.6 → 21.6 % LET-AP for one trained on
-/// pseudo labels. [`DecodeConfig::heatmap_only`] leaves the score alone.
+/// `Default`: every cell is a candidate (`peak_window = 1`); the best 100 per image with heatmap score ≥ 0.1
+/// (the usual CenterNet/MonoFlex evaluation threshold) are decoded, each scored by its heatmap score times
+/// the depth confidence `exp(−0.3·σ − 10·σ/z)`; a box is dropped when a better-scored one overlaps it in the
+/// bird's-eye view by IoU > 0.1.
+///
+/// CenterNet's 3×3 max-pool peaks keep only the stronger of two cars whose projected centres fall in
+/// neighbouring cells, as in a row of parked cars: on the benchmark's held-out videos 433 of the 676 largely
+/// occluded cars within 50 m have such a neighbour. The box NMS keeps both, since they lie at different
+/// depths, and drops the duplicates that neighbouring cells of one car decode to.
+///
+/// The candidates, the NMS IoU and the two depth-confidence weights were chosen on two synthetic videos of
+/// seed 2, not the benchmark's. For the benchmark detector the decoding raised LET-AP@0.5 of cars ≤ 50 m
+/// there from 57.4 to 65.6 %, against the 3×3 peaks of [`DecodeConfig::max_pool_peaks`] (50 per image, no
+/// box NMS), and on the benchmark's held-out videos from 52.4 to 65.1 %. The depth confidence alone had
+/// raised it from 48.1 to 50.1 % (3D AP@0.5 26.4 → 28.9 %) on the older 1000-step detector.
+/// [`DecodeConfig::heatmap_only`] leaves the score alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeConfig {
-    /// Peaks taken per image before the score threshold.
+    /// Candidates (peaks) taken per image before the score threshold.
     pub top_k: usize,
     /// Minimum heatmap score kept (applied before the depth confidence below).
     pub score_threshold: f64,
@@ -39,27 +52,49 @@ pub struct DecodeConfig {
     pub depth_confidence_per_metre: f64,
     /// Weight `b` of the relative depth uncertainty σ/z in the score (see above); `0`: none.
     pub depth_confidence_relative: f64,
+    /// Side of the max-pool window that finds the heatmap peaks (odd): a cell is a peak when no cell of the
+    /// window around it scores higher. `1` makes every cell a candidate, leaving the suppression of duplicates
+    /// to [`Self::bev_nms_iou`].
+    pub peak_window: usize,
+    /// Greedy non-maximum suppression of the decoded 3D boxes: a detection is dropped when a better-scored one
+    /// of its class overlaps it in the bird's-eye view by more than this IoU. `1`: no suppression beyond the
+    /// peak window.
+    pub bev_nms_iou: f64,
 }
 
 impl Default for DecodeConfig {
     fn default() -> Self {
         Self {
-            top_k: 50,
+            top_k: 100,
             score_threshold: 0.1,
             depth_confidence_per_metre: 0.3,
             depth_confidence_relative: 10.0,
+            peak_window: 1,
+            bev_nms_iou: 0.1,
         }
     }
 }
 
 impl DecodeConfig {
-    /// The defaults with the score left at the heatmap score (no depth confidence): for consumers whose score
-    /// thresholds were set on heatmap scores (the lba stage's tracker, the self-retraining relabelling).
+    /// CenterNet's peak decoding: a cell is a candidate when it is the maximum of its 3×3 neighbourhood, the
+    /// best 50 per image are decoded and no box NMS follows; the default score.
+    pub fn max_pool_peaks() -> Self {
+        Self {
+            top_k: 50,
+            peak_window: 3,
+            bev_nms_iou: 1.0,
+            ..Self::default()
+        }
+    }
+
+    /// [`Self::max_pool_peaks`] with the score left at the heatmap score (no depth confidence): for consumers
+    /// whose score thresholds were set on heatmap scores of the 3×3 peaks (the lba stage's tracker, the
+    /// self-retraining relabelling).
     pub fn heatmap_only() -> Self {
         Self {
             depth_confidence_per_metre: 0.0,
             depth_confidence_relative: 0.0,
-            ..Self::default()
+            ..Self::max_pool_peaks()
         }
     }
 
@@ -76,6 +111,18 @@ impl DecodeConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("decode.{name} must be finite and ≥ 0, got {v}"));
             }
+        }
+        if self.peak_window.is_multiple_of(2) {
+            return Err(format!(
+                "decode.peak_window must be odd, got {}",
+                self.peak_window
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.bev_nms_iou) {
+            return Err(format!(
+                "decode.bev_nms_iou must lie in [0, 1], got {}",
+                self.bev_nms_iou
+            ));
         }
         Ok(())
     }
@@ -132,13 +179,18 @@ pub fn decode(
     }
     let k = settings.top_k.min(c * h * w).max(1);
     let scores = sigmoid(out.heatmap); // [batch, classes, h, w]
-    let pooled = max_pool2d(
-        scores.clone(),
-        MaxPoolOptions::new([3, 3])
-            .with_stride([1, 1])
-            .with_padding([1, 1]),
-    );
-    let peaks = scores.clone().mask_fill(scores.not_equal(pooled), 0.0); // [batch, classes, h, w]
+    let peaks = if settings.peak_window > 1 {
+        let (window, pad) = (settings.peak_window, settings.peak_window / 2);
+        let pooled = max_pool2d(
+            scores.clone(),
+            MaxPoolOptions::new([window, window])
+                .with_stride([1, 1])
+                .with_padding([pad, pad]),
+        );
+        scores.clone().mask_fill(scores.not_equal(pooled), 0.0) // [batch, classes, h, w]
+    } else {
+        scores
+    };
     let (top, flat) = peaks.reshape([b, c * h * w]).topk_with_indices(k, 1); // [batch, k]
     let cell = flat.clone().remainder_scalar((h * w) as i64); // [batch, k]
     let gather = |map: Tensor<4>| gather_at_cells(map, cell.clone()); // [batch, k, channels]
@@ -217,9 +269,27 @@ pub fn decode(
         }
         // The depth confidence can reorder the peaks: best first again.
         dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+        if settings.bev_nms_iou < 1.0 {
+            dets = suppress_overlaps(dets, settings.bev_nms_iou);
+        }
         result.push(dets);
     }
     Ok(result)
+}
+
+/// Greedy non-maximum suppression of `dets` (best first): keeps a detection unless a kept one of its class
+/// overlaps it in the bird's-eye view by more than `threshold` IoU.
+fn suppress_overlaps(dets: Vec<Detection>, threshold: f64) -> Vec<Detection> {
+    let mut kept: Vec<Detection> = Vec::with_capacity(dets.len());
+    for d in dets {
+        if !kept
+            .iter()
+            .any(|k| k.class == d.class && bev_iou(&k.box3d, &d.box3d) > threshold)
+        {
+            kept.push(d);
+        }
+    }
+    kept
 }
 
 #[cfg(test)]
@@ -389,7 +459,7 @@ pub(crate) mod tests {
             ideal_output(&[t], &config, &device),
             &config,
             std::slice::from_ref(&cam),
-            &DecodeConfig::default(),
+            &DecodeConfig::max_pool_peaks(),
         )
         .unwrap();
         assert_eq!(dets[0].len(), 1, "{:#?}", dets[0]);
@@ -487,11 +557,115 @@ pub(crate) mod tests {
             ideal_output(&[t], &config, &device),
             &config,
             &[cam],
-            &DecodeConfig::default(),
+            &DecodeConfig::max_pool_peaks(),
         )
         .unwrap();
         assert_eq!(dets[0].len(), 1);
         assert!(dets[0][0].box2d.iou(&b2) > 0.999, "{:?}", dets[0][0].box2d);
+    }
+
+    /// A hand-made output on the default 96×32 map: car A's peak at cell (40, 16), a weaker duplicate of A one
+    /// cell to the right (its offset points back at A's centre), and car B, 10 m behind A, peaking one cell
+    /// above A.
+    fn neighbouring_peaks(config: &DetectorConfig, device: &Device) -> DetectorOutput {
+        let (h, w) = (config.output_height(), config.output_width());
+        let mut heat = vec![-10.0f32; h * w];
+        let mut maps: [Vec<f32>; 5] = [4, 2, 2, 3, ORIENTATION_CHANNELS].map(|ch| vec![0.0f32; ch * h * w]);
+        let mut cell = |x: usize, y: usize, logit: f32, offset_x: f32, depth: f64| {
+            let at = y * w + x;
+            heat[at] = logit;
+            for ch in 0..4 {
+                maps[0][ch * h * w + at] = 2.0;
+            }
+            maps[1][at] = offset_x;
+            maps[2][at] = (depth / config.depth_reference).ln() as f32;
+            maps[4][(ORIENTATION_BINS + 1) * h * w + at] = 1.0; // residual (sin 0, cos 1): α = 0
+        };
+        cell(40, 16, 2.0, 0.0, 20.0);
+        cell(41, 16, 1.5, -1.0, 20.0);
+        cell(40, 15, 1.0, 0.0, 30.0);
+        let t4 = |v: Vec<f32>, ch: usize| Tensor::<4>::from_data(TensorData::new(v, [1, ch, h, w]), device);
+        let [box2d, offset, depth, dims, orient] = maps;
+        DetectorOutput {
+            heatmap: t4(heat, 1),
+            box2d: t4(box2d, 4),
+            offset: t4(offset, 2),
+            depth: t4(depth, 2),
+            dimensions: t4(dims, 3),
+            orientation: t4(orient, ORIENTATION_CHANNELS),
+        }
+    }
+
+    #[test]
+    fn every_cell_with_box_nms_keeps_a_car_next_to_another_that_max_pool_peaks_lose() {
+        let config = DetectorConfig::default();
+        let device = Device::default();
+        let cam = crate::targets::tests::camera();
+        // Ranked by heatmap score, so the order is A, duplicate, B.
+        let run = |settings: &DecodeConfig| {
+            let settings = DecodeConfig {
+                depth_confidence_per_metre: 0.0,
+                depth_confidence_relative: 0.0,
+                ..settings.clone()
+            };
+            let out = neighbouring_peaks(&config, &device);
+            let mut dets = decode(out, &config, std::slice::from_ref(&cam), &settings).unwrap();
+            dets.remove(0)
+        };
+        let depths = |dets: &[Detection]| -> Vec<f64> {
+            dets.iter()
+                .map(|d| (d.box3d.center().z * 10.0).round() / 10.0)
+                .collect()
+        };
+        // 3×3 peaks: B is not a local maximum (A is its neighbour), and neither is the duplicate.
+        let pooled = run(&DecodeConfig::max_pool_peaks());
+        assert_eq!(depths(&pooled), [20.0], "{pooled:#?}");
+        // Every cell, no box NMS: A, its duplicate and B.
+        let every_cell = DecodeConfig {
+            bev_nms_iou: 1.0,
+            ..DecodeConfig::default()
+        };
+        let all = run(&every_cell);
+        assert_eq!(depths(&all), [20.0, 20.0, 30.0], "{all:#?}");
+        assert!(bev_iou(&all[0].box3d, &all[1].box3d) > 0.99);
+        // The default: the NMS drops the duplicate (same box) and keeps B (no overlap with A).
+        let dets = run(&DecodeConfig::default());
+        assert_eq!(depths(&dets), [20.0, 30.0], "{dets:#?}");
+        assert!(dets[0].heatmap_score > dets[1].heatmap_score);
+        // A window of 5 loses B as well; an NMS IoU just below 1 drops only exact duplicates.
+        let window5 = DecodeConfig {
+            peak_window: 5,
+            ..DecodeConfig::max_pool_peaks()
+        };
+        assert_eq!(run(&window5).len(), 1);
+        let exact = DecodeConfig {
+            bev_nms_iou: 0.999,
+            ..DecodeConfig::default()
+        };
+        assert_eq!(depths(&run(&exact)), [20.0, 30.0]);
+        let tolerant = DecodeConfig {
+            bev_nms_iou: 0.0,
+            ..DecodeConfig::default()
+        };
+        assert_eq!(run(&tolerant).len(), 2);
+        for (bad, field) in [
+            (
+                DecodeConfig {
+                    peak_window: 2,
+                    ..DecodeConfig::default()
+                },
+                "peak_window",
+            ),
+            (
+                DecodeConfig {
+                    bev_nms_iou: 1.5,
+                    ..DecodeConfig::default()
+                },
+                "bev_nms_iou",
+            ),
+        ] {
+            assert!(bad.validate().unwrap_err().contains(field));
+        }
     }
 
     #[test]

@@ -120,11 +120,12 @@ mod tests {
         save_checkpoint(&weights, &config.init(&device), &config).unwrap();
         let predictor = Predictor::load(&weights, &device).unwrap();
         let mut sequence = dataset.load_sequence(&dataset.sequence_names()[0]).unwrap();
-        // A threshold of 0 keeps every one of the top-k peaks, so each frame has exactly top_k detections.
+        // A threshold of 0 and no box NMS keep every one of the top-k peaks, so each frame has exactly top_k
+        // detections.
         let decode = DecodeConfig {
             top_k: 3,
             score_threshold: 0.0,
-            ..DecodeConfig::default()
+            ..DecodeConfig::max_pool_peaks()
         };
         let dets = detect_sequence(&predictor, &sequence, &decode, 2, false).unwrap();
         assert_eq!(dets.len(), 5);

@@ -61,7 +61,8 @@ pub const RECALL_BEV_IOU: f64 = 0.5;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LbaStageConfig {
-    /// Decoding of the detector over the training videos.
+    /// Decoding of the detector over the training videos (default [`DecodeConfig::heatmap_only`]: the
+    /// tracker's score filter was set on heatmap scores of 3×3 max-pool peaks).
     pub decode: DecodeConfig,
     /// Images per forward pass.
     pub batch_size: usize,

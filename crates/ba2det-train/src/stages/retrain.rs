@@ -50,7 +50,7 @@ pub struct RetrainConfig {
     /// Relabel-and-retrain rounds.
     pub rounds: usize,
     /// Decoding of the detector while relabelling (default [`DecodeConfig::heatmap_only`]: the tracker's score
-    /// filter `refine.min_score` was set on heatmap scores).
+    /// filter `refine.min_score` was set on heatmap scores of 3×3 max-pool peaks).
     pub decode: DecodeConfig,
     /// Images per forward pass while relabelling.
     pub batch_size: usize,
@@ -65,9 +65,9 @@ pub struct RetrainConfig {
 }
 
 impl Default for RetrainConfig {
-    /// One round; the detector's default decoding (top 50, score ≥ 0.1), 4 images per pass; the refinement
-    /// defaults of [`LbaConfig`] (scores ≥ 0.5, 2D gate IoU 0.5, depth 0–75 m with 74–75 m dropped); the
-    /// detector's epochs; no unfiltered labels.
+    /// One round; [`DecodeConfig::heatmap_only`] (3×3 peaks, top 50, heatmap score ≥ 0.1), 4 images per
+    /// pass; the refinement defaults of [`LbaConfig`] (scores ≥ 0.5, 2D gate IoU 0.5, depth 0–75 m with
+    /// 74–75 m dropped); the detector's epochs; no unfiltered labels.
     fn default() -> Self {
         Self {
             rounds: 1,
