@@ -38,8 +38,8 @@ use crate::targets::bin_center;
 /// seed 2, not the benchmark's. For the benchmark detector the decoding raised LET-AP@0.5 of cars ≤ 50 m
 /// there from 57.4 to 65.6 %, against the 3×3 peaks of [`DecodeConfig::max_pool_peaks`] (50 per image, no
 /// box NMS), and on the benchmark's held-out videos from 52.4 to 65.1 %. The depth confidence alone had
-/// raised it from 48.1 to 50.1 % (3D AP@0.5 26.4 → 28.9 %) on the older 1000-step detector.
-/// [`DecodeConfig::heatmap_only`] leaves the score alone.
+/// raised it from 48.1 to 50.1 % (3D AP@0.5 26.4 → 28.9 %) on the older 1000-step detector, and from 16.6 to
+/// 21.6 % for one trained on pseudo labels. [`DecodeConfig::heatmap_only`] leaves the score alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeConfig {
@@ -632,7 +632,7 @@ pub(crate) mod tests {
         let dets = run(&DecodeConfig::default());
         assert_eq!(depths(&dets), [20.0, 30.0], "{dets:#?}");
         assert!(dets[0].heatmap_score > dets[1].heatmap_score);
-        // A window of 5 loses B as well; an NMS IoU just below 1 drops only exact duplicates.
+        // A window of 5 keeps only A too; an NMS IoU just below 1 drops only the exact duplicate.
         let window5 = DecodeConfig {
             peak_window: 5,
             ..DecodeConfig::max_pool_peaks()
