@@ -218,15 +218,19 @@ fn jobs(args: &Args) -> anyhow::Result<(Vec<Job>, bool)> {
     )
 }
 
-/// Overlay of the detections with heatmap score ≥ `threshold`: 2D boxes green, 3D boxes magenta, each tagged
-/// with its score and depth.
-fn overlay(image: &RgbImage, camera: &PinholeCamera, scored: &[ScoredObject], threshold: f64) -> RgbImage {
-    let mut out = image.clone();
-    for o in scored
+/// The detections whose heatmap score is at least `threshold` (what the pictures draw).
+fn drawn(scored: &[ScoredObject], threshold: f64) -> Vec<&KittiObject> {
+    scored
         .iter()
         .filter(|s| s.heatmap_score >= threshold)
         .map(|s| &s.object)
-    {
+        .collect()
+}
+
+/// Overlay of `objects`: 2D boxes green, 3D boxes magenta, each tagged with its score and depth.
+fn overlay(image: &RgbImage, camera: &PinholeCamera, objects: &[&KittiObject]) -> RgbImage {
+    let mut out = image.clone();
+    for o in objects {
         viz::draw_box2d(&mut out, &o.bbox, viz::GREEN);
         if let Some(b) = o.box3d() {
             viz::draw_box3d(&mut out, &b, camera, viz::MAGENTA);
@@ -245,16 +249,12 @@ fn overlay(image: &RgbImage, camera: &PinholeCamera, scored: &[ScoredObject], th
     out
 }
 
-/// Bird's-eye view of the detections with heatmap score ≥ `threshold`: 40 m wide, 0–80 m ahead, 10 m grid.
-fn bev(scored: &[ScoredObject], threshold: f64) -> anyhow::Result<RgbImage> {
+/// Bird's-eye view of `objects`: 40 m wide, 0–80 m ahead, 10 m grid.
+fn bev(objects: &[&KittiObject]) -> anyhow::Result<RgbImage> {
     let mut canvas = BevCanvas::new((-20.0, 20.0), (0.0, 80.0), 6.0, viz::DARK)?;
     canvas.draw_grid(10.0, viz::GRID);
     canvas.draw_point(0.0, 0.0, 4, viz::WHITE);
-    for o in scored
-        .iter()
-        .filter(|s| s.heatmap_score >= threshold)
-        .map(|s| &s.object)
-    {
+    for o in objects {
         if let Some(b) = o.box3d() {
             canvas.draw_footprint(&b, viz::MAGENTA);
         }
@@ -481,12 +481,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
             if !args.no_pictures {
                 let name = format!("{}.png", job.name);
-                let over = overlay(image, camera, scored, args.draw_threshold);
+                let shown = drawn(scored, args.draw_threshold);
+                let over = overlay(image, camera, &shown);
                 ba2det_data::io::write_png_atomic(
                     &args.out.join("overlay").join(&job.sequence).join(&name),
                     &over,
                 )?;
-                let bird = bev(scored, args.draw_threshold)?;
+                let bird = bev(&shown)?;
                 ba2det_data::io::write_png_atomic(
                     &args.out.join("bev").join(&job.sequence).join(&name),
                     &bird,
