@@ -3,6 +3,8 @@
 //! The stages of ba2det that need no deep learning, as drivers over whole sequences: they load data through
 //! `ba2det-data`, call the geometry of `ba2det-geom`, and write their outputs atomically.
 //!
+//! - [`layout`]: the run folder ([`RunLayout`]) and a sequence's reconstruction outputs, the one source of
+//!   their paths.
 //! - [`reconstruct`]: structure-from-motion with global bundle adjustment per sequence; writes a COLMAP text
 //!   model, a PLY cloud, the [`ba2det_geom::Reconstruction`] as JSON, a report and a bird's-eye picture.
 //! - [`pseudo`]: DoubleClustering and 3D pseudo boxes from a reconstruction and 2D labels; writes KITTI
@@ -16,8 +18,10 @@
 
 mod error;
 pub mod labels;
+pub mod layout;
 pub mod lba;
 pub mod pseudo;
 pub mod reconstruct;
 
 pub use error::PipelineError;
+pub use layout::{RunLayout, SequenceOutputs};

@@ -137,7 +137,7 @@ fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f6
         &data,
         &names,
         &|name: &str| -> Result<Vec<TrackedObject>, Error> {
-            let recon_path = layout.reconstruction_dir(name).join("reconstruction.json");
+            let recon_path = layout.reconstruction_file(name);
             if !recon_path.is_file() {
                 return Ok(Vec::new());
             }

@@ -250,9 +250,9 @@ pub fn run_demo(
         let mut c = base.clone();
         c.gt_fraction = fraction;
         if let Some((_, first, _)) = runs.first() {
-            let recon = first.join("reconstruction");
+            let recon = RunLayout::new(first).reconstruction_root();
             if recon.is_dir() {
-                copy_tree(&recon, &run.join("reconstruction"))?;
+                copy_tree(&recon, &RunLayout::new(&run).reconstruction_root())?;
             }
         }
         let name = run_name(fraction);

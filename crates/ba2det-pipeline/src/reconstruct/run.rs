@@ -12,6 +12,7 @@ use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::PipelineError;
+use crate::layout::SequenceOutputs;
 use crate::reconstruct::colmap::{write_colmap_text, write_ply};
 use crate::reconstruct::input::SequenceInput;
 
@@ -124,6 +125,7 @@ pub fn reconstruct_sequence(
     progress: &dyn Fn(usize, usize),
 ) -> Result<SequenceReport, PipelineError> {
     let start = Instant::now();
+    let outputs = SequenceOutputs::new(out_dir);
     let (outcome, image_loading_s) = run_sfm(input, config, progress)?;
     let write_start = Instant::now();
     let mut report = SequenceReport {
@@ -157,7 +159,7 @@ pub fn reconstruct_sequence(
                 .collect();
             write_colmap_text(out_dir, recon, &names)?;
             write_ply(&out_dir.join("points.ply"), recon)?;
-            write_json_atomic(&out_dir.join("reconstruction.json"), recon)?;
+            write_json_atomic(&outputs.reconstruction_file(), recon)?;
             write_bev(&out_dir.join("bev.png"), recon, input)?;
             // A split sequence: the other segments, each in its own world frame, under `segment-FFFFFF/`.
             for other in &result.other_segments {
@@ -169,11 +171,12 @@ pub fn reconstruct_sequence(
                 else {
                     continue;
                 };
-                let dir = out_dir.join(format!("segment-{:06}", first.index));
-                std::fs::create_dir_all(&dir).map_err(|e| ba2det_data::DatasetError::io(&dir, e))?;
-                write_colmap_text(&dir, &other.reconstruction, &names)?;
+                let segment = outputs.segment(first.index);
+                let dir = segment.dir();
+                std::fs::create_dir_all(dir).map_err(|e| ba2det_data::DatasetError::io(dir, e))?;
+                write_colmap_text(dir, &other.reconstruction, &names)?;
                 write_ply(&dir.join("points.ply"), &other.reconstruction)?;
-                write_json_atomic(&dir.join("reconstruction.json"), &other.reconstruction)?;
+                write_json_atomic(&segment.reconstruction_file(), &other.reconstruction)?;
                 write_json_atomic(&dir.join("stats.json"), &other.stats)?;
             }
             if result.stats.segments.len() > 1 {

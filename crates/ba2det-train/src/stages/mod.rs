@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::split_sequences;
 use crate::{TrainError, TrainingConfig};
 
+pub use ba2det_pipeline::RunLayout;
 pub use gba::{GbaConfig, GbaSummary, run_gba};
 pub use lba::{LbaStageConfig, LbaSummary, run_lba};
 pub use retrain::{RetrainConfig, RetrainSummary, run_retrain};
@@ -131,96 +132,6 @@ pub struct StageOptions {
     pub skip_bad: bool,
     /// Show progress bars on stderr.
     pub progress: bool,
-}
-
-/// Where each artefact lives inside a run folder.
-///
-/// ```text
-/// RUN/config.toml                          the resolved Ba2detConfig
-/// RUN/reconstruction/SSSS/                 per-sequence SfM outputs (reconstruction.json is the cache)
-/// RUN/pseudo-boxfit/{label_02,provenance}  box-fit-only pseudo labels (the ablation baseline)
-/// RUN/pseudo/{label_02,provenance,bev}     GBA-stage labels: box fit + GBA-Learner (or 3D GT, semi-supervised)
-/// RUN/gba/                                 the GBA-Learner checkpoint and metrics
-/// RUN/lba/detector/                        the detector trained on RUN/pseudo (a train_supervised run folder)
-/// RUN/pseudo-lba/{label_02,provenance}     RUN/pseudo plus moving-object labels from tracking + local BA
-/// RUN/round-N/{labels,detector}            self-retraining round N (1-based)
-/// RUN/report.md, RUN/metrics.json          the demo's report
-/// ```
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct RunLayout {
-    root: PathBuf,
-}
-
-impl RunLayout {
-    /// The layout of the run folder `root`.
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-
-    /// The run folder.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
-    /// `RUN/config.toml`.
-    pub fn config_file(&self) -> PathBuf {
-        self.root.join("config.toml")
-    }
-
-    /// `RUN/reconstruction/SSSS`.
-    pub fn reconstruction_dir(&self, sequence: &str) -> PathBuf {
-        self.root.join("reconstruction").join(sequence)
-    }
-
-    /// `RUN/pseudo-boxfit`: box-fit-only labels.
-    pub fn boxfit_labels(&self) -> PathBuf {
-        self.root.join("pseudo-boxfit")
-    }
-
-    /// `RUN/pseudo`: the GBA stage's labels.
-    pub fn gba_labels(&self) -> PathBuf {
-        self.root.join("pseudo")
-    }
-
-    /// `RUN/gba`: the GBA-Learner's checkpoint and metrics.
-    pub fn gba_dir(&self) -> PathBuf {
-        self.root.join("gba")
-    }
-
-    /// `RUN/lba/detector`: the detector trained on the GBA labels.
-    pub fn lba_detector(&self) -> PathBuf {
-        self.root.join("lba").join("detector")
-    }
-
-    /// `RUN/pseudo-lba`: the GBA labels plus moving-object labels.
-    pub fn lba_labels(&self) -> PathBuf {
-        self.root.join("pseudo-lba")
-    }
-
-    /// `RUN/round-N` (1-based).
-    pub fn round_dir(&self, round: usize) -> PathBuf {
-        self.root.join(format!("round-{round}"))
-    }
-
-    /// `RUN/round-N/labels`.
-    pub fn round_labels(&self, round: usize) -> PathBuf {
-        self.round_dir(round).join("labels")
-    }
-
-    /// `RUN/round-N/detector`.
-    pub fn round_detector(&self, round: usize) -> PathBuf {
-        self.round_dir(round).join("detector")
-    }
-
-    /// A label set's per-sequence label file: `DIR/label_02/SSSS.txt`.
-    pub fn label_file(labels: &Path, sequence: &str) -> PathBuf {
-        labels.join("label_02").join(format!("{sequence}.txt"))
-    }
-
-    /// A label set's per-sequence provenance file: `DIR/provenance/SSSS.json`.
-    pub fn provenance_file(labels: &Path, sequence: &str) -> PathBuf {
-        labels.join("provenance").join(format!("{sequence}.json"))
-    }
 }
 
 /// The sequences whose 3D ground truth is used at `gt_fraction`: the first `ceil(F · N)` of `train` in name

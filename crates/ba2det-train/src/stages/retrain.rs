@@ -215,9 +215,7 @@ pub fn previous_labels(layout: &RunLayout, round: usize) -> PathBuf {
 /// # Errors
 /// [`TrainError::Output`] when the reconstruction cannot be read or no poses are known.
 pub fn ego_poses(layout: &RunLayout, sequence: &Sequence) -> Result<Vec<WorldFromCamera>, TrainError> {
-    let recon_path = layout
-        .reconstruction_dir(&sequence.name)
-        .join("reconstruction.json");
+    let recon_path = layout.reconstruction_file(&sequence.name);
     if recon_path.is_file() {
         let recon: Reconstruction = read_json(&recon_path)?;
         let registered: Vec<(usize, WorldFromCamera)> = (0..sequence.frames.len())

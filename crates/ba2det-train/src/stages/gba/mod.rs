@@ -519,7 +519,7 @@ fn reconstruction(
     options: &StageOptions,
 ) -> Result<(Result<Reconstruction, String>, bool), TrainError> {
     let dir = layout.reconstruction_dir(name);
-    let cached = dir.join("reconstruction.json");
+    let cached = layout.reconstruction_file(name);
     let report_path = dir.join("report.json");
     if !options.fresh {
         if cached.is_file() {
@@ -582,7 +582,7 @@ fn learner_inputs(
     for name in names {
         fingerprint
             .bytes(name.as_bytes())
-            .file(&layout.reconstruction_dir(name).join("reconstruction.json"))?
+            .file(&layout.reconstruction_file(name))?
             .file(&RunLayout::label_file(&boxfit, name))?
             .file(&RunLayout::provenance_file(&boxfit, name))?;
     }

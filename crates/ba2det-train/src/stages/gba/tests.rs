@@ -201,10 +201,7 @@ fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resu
     );
     if summary.skipped.is_empty() {
         assert!(
-            layout
-                .reconstruction_dir("0000")
-                .join("reconstruction.json")
-                .is_file()
+            layout.reconstruction_file("0000").is_file()
         );
     }
     let again = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
