@@ -5,6 +5,7 @@
 //!
 //! - [`layout`]: the run folder ([`RunLayout`]) and a sequence's reconstruction outputs, the one source of
 //!   their paths.
+//! - [`progress`]: the one look of every long stage's progress bar.
 //! - [`reconstruct`]: structure-from-motion with global bundle adjustment per sequence; writes a COLMAP text
 //!   model, a PLY cloud, the [`ba2det_geom::Reconstruction`] as JSON, a report and a bird's-eye picture.
 //! - [`pseudo`]: DoubleClustering and 3D pseudo boxes from a reconstruction and 2D labels; writes KITTI
@@ -20,6 +21,7 @@ mod error;
 pub mod labels;
 pub mod layout;
 pub mod lba;
+pub mod progress;
 pub mod pseudo;
 pub mod reconstruct;
 
