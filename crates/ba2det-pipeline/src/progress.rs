@@ -42,5 +42,4 @@ mod tests {
         assert_eq!(b.position(), 4);
         assert!(b.is_hidden());
     }
-
 }

@@ -10,7 +10,7 @@ pub mod gba;
 pub mod lba;
 pub mod retrain;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use ba2det_geom::sfm::SfmConfig;
 use ba2det_pipeline::pseudo::PseudoConfig;

@@ -200,9 +200,7 @@ fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resu
         "fallback labels differ from box fit"
     );
     if summary.skipped.is_empty() {
-        assert!(
-            layout.reconstruction_file("0000").is_file()
-        );
+        assert!(layout.reconstruction_file("0000").is_file());
     }
     let again = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
     assert_eq!(again.cached_reconstructions, vec!["0000".to_string()]);
