@@ -1,7 +1,7 @@
-//! Maximum-weight bipartite matching (Hungarian / Kuhn–Munkres) on quantised weights, as Waymo's matcher does.
+//! Maximum-weight bipartite matching (Hungarian / Kuhn–Munkres, [`max_weight_assignment`]) on quantised weights,
+//! as Waymo's matcher does.
 
-use pathfinding::kuhn_munkres::kuhn_munkres;
-use pathfinding::matrix::Matrix;
+use ba2det_geom::assignment::max_weight_assignment;
 
 /// Weights are quantised to integers in `[0, WEIGHT_SCALE]` (Waymo's `kMaxIoU`, 10⁶ per unit IoU).
 pub const WEIGHT_SCALE: f64 = 1_000_000.0;
@@ -17,36 +17,10 @@ pub fn max_weight_matching(
     columns: usize,
     weight: impl Fn(usize, usize) -> Option<f64>,
 ) -> Vec<(usize, usize)> {
-    if rows == 0 || columns == 0 {
-        return Vec::new();
-    }
     let quantised = |r: usize, c: usize| -> i64 {
         weight(r, c).map_or(0, |w| ((w.clamp(0.0, 1.0) * WEIGHT_SCALE).round() as i64).max(1))
     };
-    // kuhn_munkres needs rows ≤ columns: put the smaller side on the rows.
-    let transpose = rows > columns;
-    let (n_rows, n_cols) = if transpose {
-        (columns, rows)
-    } else {
-        (rows, columns)
-    };
-    let matrix = Matrix::from_fn(n_rows, n_cols, |(i, j)| {
-        if transpose {
-            quantised(j, i)
-        } else {
-            quantised(i, j)
-        }
-    });
-    if matrix.values().all(|&w| w == 0) {
-        return Vec::new();
-    }
-    let (_, assignment) = kuhn_munkres(&matrix);
-    assignment
-        .into_iter()
-        .enumerate()
-        .filter(|&(i, j)| matrix[(i, j)] > 0)
-        .map(|(i, j)| if transpose { (j, i) } else { (i, j) })
-        .collect()
+    max_weight_assignment(rows, columns, quantised)
 }
 
 #[cfg(test)]

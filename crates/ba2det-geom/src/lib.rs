@@ -23,6 +23,7 @@
 #![deny(missing_docs)]
 
 pub mod align;
+pub mod assignment;
 pub mod ba;
 pub mod box2d;
 pub mod box3d;

@@ -31,18 +31,42 @@ pub struct SfmConfig {
     pub ba: BaConfig,
     /// Sampson threshold of the frame-to-frame essential-matrix check that prunes bad tracks, pixels.
     pub essential_threshold_px: f64,
+    /// The frame-to-frame essential-matrix check runs only with at least this many tracks alive in both frames.
+    pub essential_min_tracks: usize,
+    /// The essential-matrix check runs only when the median track displacement reaches this, pixels: without
+    /// motion the essential matrix is undefined and the tracker's forward–backward check has to suffice.
+    pub essential_min_flow_px: f64,
+    /// RANSAC iterations of the frame-to-frame essential-matrix check.
+    pub essential_ransac_iterations: usize,
+    /// Fewest inliers for the frame-to-frame essential matrix to be used.
+    pub essential_min_inliers: usize,
     /// The two initial views are the first pair whose median track displacement reaches this, pixels.
     pub init_min_flow_px: f64,
     /// Fewest essential-matrix inliers for the initial pair.
     pub init_min_inliers: usize,
+    /// Most frames between the two views of the initial pair (the second is searched among the next this many).
+    pub init_max_gap_frames: usize,
+    /// RANSAC iterations of the initial pair's essential matrix.
+    pub init_ransac_iterations: usize,
     /// Fewest inlier 2D–3D matches to register a frame.
     pub min_registration_inliers: usize,
     /// Inlier threshold of pose registration, pixels.
     pub registration_inlier_px: f64,
+    /// Huber threshold of the pose refinement of registration, pixels.
+    pub registration_huber_px: f64,
+    /// Gauss–Newton iterations of the pose refinement of registration.
+    pub registration_iterations: usize,
+    /// RANSAC iterations of the PnP fallback of registration (used when the predicted pose fails).
+    pub pnp_ransac_iterations: usize,
     /// Run a windowed bundle adjustment after every this many registered frames (0: never).
     pub window_ba_every: usize,
     /// Number of most recent frames freed in the windowed bundle adjustment.
     pub window_size: usize,
+    /// Iterations of each windowed bundle adjustment (the global ones use [`SfmConfig::ba`]'s).
+    pub window_ba_iterations: usize,
+    /// After a windowed adjustment, observations worse than this multiple of [`SfmConfig::outlier_px`] are
+    /// dropped (looser than after the global one: the window's poses are not final yet).
+    pub window_outlier_factor: f64,
     /// Observations worse than this after the global adjustment are dropped, pixels.
     pub outlier_px: f64,
     /// Points whose reprojection RMSE stays above this after adjustment are flagged dynamic, pixels.
@@ -58,8 +82,16 @@ pub struct SfmConfig {
     /// The ground-contact test applies only where the contact lies nearer than this, metres: farther, a pixel of
     /// the box's bottom edge spans metres of road and small tilts of the fitted plane shift the contact a lot.
     pub contact_max_depth_m: f64,
+    /// A box whose bottom edge lies within this of the image's bottom border is taken for a truncated object
+    /// and gets no ground contact, pixels.
+    pub contact_bottom_margin_px: f64,
+    /// A box's bottom edge counts as covered by another box (an occluder reaching lower) when their horizontal
+    /// overlap exceeds this fraction of the box's width; a covered box gets no ground contact.
+    pub contact_occluder_overlap: f64,
     /// Camera height above the road for the metric scale, metres (KITTI: 1.65).
     pub camera_height_m: f64,
+    /// Road-plane fit in the camera frame that gives the metric scale (before scaling).
+    pub ground_fit: GroundFitConfig,
     /// Ground plane RANSAC (its `inlier_distance` is metric, applied after scaling).
     pub ground: PlaneRansacConfig,
     /// Fewest frames a sequence must have.
@@ -79,19 +111,33 @@ impl Default for SfmConfig {
             triangulation: TriangulationConfig::default(),
             ba: BaConfig::default(),
             essential_threshold_px: 1.0,
+            essential_min_tracks: 30,
+            essential_min_flow_px: 1.0,
+            essential_ransac_iterations: 300,
+            essential_min_inliers: 15,
             init_min_flow_px: 20.0,
             init_min_inliers: 100,
+            init_max_gap_frames: 14,
+            init_ransac_iterations: 1000,
             min_registration_inliers: 30,
             registration_inlier_px: 2.0,
+            registration_huber_px: 1.0,
+            registration_iterations: 20,
+            pnp_ransac_iterations: 500,
             window_ba_every: 5,
             window_size: 10,
+            window_ba_iterations: 8,
+            window_outlier_factor: 2.0,
             outlier_px: 2.5,
             dynamic_rmse_px: 1.5,
             below_ground_m: 0.3,
             contact_depth_ratio: 0.85,
             contact_depth_slack_m: 1.0,
             contact_max_depth_m: 35.0,
+            contact_bottom_margin_px: 3.0,
+            contact_occluder_overlap: 0.2,
             camera_height_m: 1.65,
+            ground_fit: GroundFitConfig::default(),
             ground: PlaneRansacConfig {
                 inlier_distance: 0.08,
                 iterations: 300,
@@ -101,6 +147,69 @@ impl Default for SfmConfig {
             min_frames: 3,
             min_tracks: 40,
             min_path_m: 0.5,
+        }
+    }
+}
+
+/// The road-plane fit of [`crate::sfm::SequentialSfm`] in the camera frame, before the metric scale: the camera
+/// height over this plane sets the scale in the estimate mode. Lengths in units of `h` are multiples of the
+/// first pass's camera height (whatever the reconstruction's unit), fractions of `w` and `h` of the image's
+/// width and height.
+///
+/// Road candidates are the static points seen in a window below the horizon in front of the car, each
+/// expressed in the camera that sees it. A first RANSAC pass fits all of them; a second one keeps to the
+/// corridor straight ahead, where the road is free of curbs and sidewalks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GroundFitConfig {
+    /// Road candidates lie more than this fraction of the image height below the principal point.
+    pub roi_below_centre_frac: f64,
+    /// Road candidates lie less than this fraction of the image width left or right of the principal point.
+    pub roi_half_width_frac: f64,
+    /// Fewest road candidates (over all frames) to fit a plane.
+    pub min_candidates: usize,
+    /// Inlier band of the first pass, as a fraction of the candidates' median depth (a scale-free width).
+    pub inlier_depth_frac: f64,
+    /// RANSAC iterations of both passes.
+    pub iterations: usize,
+    /// Fewest inliers of the first pass.
+    pub min_inliers: usize,
+    /// Seed of both passes' sampler.
+    pub seed: u64,
+    /// Half-width of the corridor straight ahead, in units of the first pass's camera height `h`.
+    pub corridor_half_width_h: f64,
+    /// Depth of the corridor straight ahead, in units of `h`.
+    pub corridor_depth_h: f64,
+    /// Inlier band of the corridor pass, in units of `h`.
+    pub corridor_inlier_h: f64,
+    /// Fewest inliers of the corridor pass.
+    pub corridor_min_inliers: usize,
+    /// The corridor plane is kept only when its normal is within this of the first pass's, degrees: corridor
+    /// points can lie close to one line (lane markings straight ahead), around which planes of any tilt fit.
+    pub corridor_max_angle_deg: f64,
+    /// The road normal points up (−y in the camera frame) within this, degrees; a plane tilted more is no road.
+    pub max_tilt_deg: f64,
+}
+
+impl Default for GroundFitConfig {
+    /// Tuned on KITTI odometry (camera 1.65 m over the road, 1226 × 370 pixels): the window starts 0.12·h below
+    /// the principal point and spans ±0.3·w; the first band is 1 % of the median depth, the corridor about
+    /// ±2 m wide and ~30 m deep (1.2·h, 18·h) with a band of ≈ 5 cm (0.03·h); 10° between the passes, 15° of tilt.
+    fn default() -> Self {
+        Self {
+            roi_below_centre_frac: 0.12,
+            roi_half_width_frac: 0.3,
+            min_candidates: 30,
+            inlier_depth_frac: 0.01,
+            iterations: 300,
+            min_inliers: 30,
+            seed: 0,
+            corridor_half_width_h: 1.2,
+            corridor_depth_h: 18.0,
+            corridor_inlier_h: 0.03,
+            corridor_min_inliers: 20,
+            corridor_max_angle_deg: 10.0,
+            max_tilt_deg: 15.0,
         }
     }
 }

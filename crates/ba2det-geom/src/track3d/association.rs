@@ -1,9 +1,7 @@
 //! Detection filtering (3D NMS) and track–detection assignment (Hungarian matching on a gated cost).
 
-use pathfinding::kuhn_munkres::kuhn_munkres;
-use pathfinding::matrix::Matrix;
-
 use crate::Box3d;
+use crate::assignment::max_weight_assignment;
 use crate::iou::{bev_intersection, iou_3d};
 use crate::polygon::{area, convex_hull};
 
@@ -51,14 +49,10 @@ pub fn bev_giou(a: &Box3d, b: &Box3d) -> f64 {
 /// Minimum-cost assignment of rows to columns where a pair is allowed when its cost is `Some(c)` with
 /// `c <= max_cost`. Returns `(row, column)` pairs.
 ///
-/// Solved exactly with the Hungarian algorithm (`pathfinding::kuhn_munkres`) on integer weights: an allowed pair
+/// Solved exactly with the Hungarian algorithm ([`max_weight_assignment`]) on integer weights: an allowed pair
 /// weighs `round((max_cost − c) · 1e6) + 1`, a forbidden one 0, so the solver maximises the number of allowed pairs
 /// first only through their weights; pairs it assigns with weight 0 are dropped.
 pub fn assign(costs: &[Vec<Option<f64>>], columns: usize, max_cost: f64) -> Vec<(usize, usize)> {
-    let rows = costs.len();
-    if rows == 0 || columns == 0 {
-        return Vec::new();
-    }
     let weight = |r: usize, c: usize| -> i64 {
         match costs[r].get(c).copied().flatten() {
             Some(cost) if cost.is_finite() && cost <= max_cost => {
@@ -67,29 +61,7 @@ pub fn assign(costs: &[Vec<Option<f64>>], columns: usize, max_cost: f64) -> Vec<
             _ => 0,
         }
     };
-    // kuhn_munkres needs rows ≤ columns: transpose when there are more rows.
-    let transpose = rows > columns;
-    let (n_rows, n_cols) = if transpose {
-        (columns, rows)
-    } else {
-        (rows, columns)
-    };
-    let mut values = Vec::with_capacity(n_rows * n_cols);
-    for i in 0..n_rows {
-        for j in 0..n_cols {
-            values.push(if transpose { weight(j, i) } else { weight(i, j) });
-        }
-    }
-    let Ok(matrix) = Matrix::from_vec(n_rows, n_cols, values) else {
-        return Vec::new();
-    };
-    let (_, assignment) = kuhn_munkres(&matrix);
-    assignment
-        .into_iter()
-        .enumerate()
-        .filter(|&(i, j)| matrix[(i, j)] > 0)
-        .map(|(i, j)| if transpose { (j, i) } else { (i, j) })
-        .collect()
+    max_weight_assignment(costs.len(), columns, weight)
 }
 
 #[cfg(test)]

@@ -1,0 +1,176 @@
+//! The road plane and the metric scale: a plane fitted in the camera frame to road points of every frame
+//! ([`crate::sfm::GroundFitConfig`]) gives the camera's height, which sets the scale in the estimate mode; then
+//! the road plane in the world frame marks the ground points.
+
+use nalgebra::{Point2, Point3, Translation3, UnitQuaternion};
+
+use crate::ground::{PlaneRansacConfig, fit_plane_ransac};
+use crate::reconstruction::PointStatus;
+use crate::sfm::config::{GroundFitConfig, PoseMode};
+use crate::sfm::report::SfmStats;
+use crate::{CameraFromWorld, PinholeCamera, Plane, ScaleSource};
+
+use super::solver::Solver;
+
+impl Solver<'_> {
+    /// The road plane in the camera frame, fitted to the road candidates of every frame (two passes, see
+    /// [`GroundFitConfig`]): the camera's height over it (in the reconstruction's unit), the indices of the
+    /// points on it, and the number of frames that gave candidates.
+    fn road_in_camera(&self, camera: &PinholeCamera) -> (Option<f64>, Vec<usize>, usize) {
+        let g: &GroundFitConfig = &self.config.ground_fit;
+        let k = &self.k;
+        let (w, h) = (f64::from(camera.width), f64::from(camera.height));
+        let in_road_roi = |p: &Point2<f64>| {
+            p.y > k.cy + g.roi_below_centre_frac * h && (p.x - k.cx).abs() < g.roi_half_width_frac * w
+        };
+        // Road candidates of every frame, each expressed in the camera that sees it: a car-mounted camera keeps
+        // its height and pitch over the road, so all frames vote for one plane in the camera frame.
+        let mut ids = Vec::new();
+        let mut pts = Vec::new();
+        let mut frames_used = std::collections::BTreeSet::new();
+        for f in 0..self.poses.len() {
+            let Some(pose) = self.poses[f] else { continue };
+            for (j, p) in self.points.iter().enumerate() {
+                if p.status != PointStatus::Static || self.tracks[p.track].in_box {
+                    continue;
+                }
+                let Some(px) = self.tracks[p.track].track.pixel(f) else {
+                    continue;
+                };
+                if in_road_roi(&px) {
+                    ids.push(j);
+                    pts.push(pose.transform_point(&p.position));
+                    frames_used.insert(f);
+                }
+            }
+        }
+        let mut height = None;
+        let mut road_points: Vec<usize> = Vec::new();
+        if pts.len() >= g.min_candidates {
+            let mut depths: Vec<f64> = pts.iter().map(|p| p.z).collect();
+            depths.sort_by(f64::total_cmp);
+            let median_depth = depths[depths.len() / 2];
+            let cfg = PlaneRansacConfig {
+                inlier_distance: g.inlier_depth_frac * median_depth,
+                iterations: g.iterations,
+                min_inliers: g.min_inliers,
+                seed: g.seed,
+            };
+            if let Ok(first) = fit_plane_ransac(&pts, &Point3::origin(), &cfg) {
+                // Second pass in the corridor straight ahead (about ±2 m, up to ~30 m), where the road is free of
+                // curbs and sidewalks, with a tighter band (≈ 5 cm at a 1.65 m camera).
+                let h0 = first.plane.offset;
+                let corridor: Vec<usize> = (0..pts.len())
+                    .filter(|&i| {
+                        pts[i].x.abs() < g.corridor_half_width_h * h0 && pts[i].z < g.corridor_depth_h * h0
+                    })
+                    .collect();
+                let corridor_pts: Vec<Point3<f64>> = corridor.iter().map(|&i| pts[i]).collect();
+                let cfg = PlaneRansacConfig {
+                    inlier_distance: g.corridor_inlier_h * h0,
+                    min_inliers: g.corridor_min_inliers,
+                    ..cfg
+                };
+                // Corridor points can lie close to one line (lane markings straight ahead), around which planes of
+                // any tilt fit: keep the corridor plane only when it agrees with the first one within 10°.
+                let fit = fit_plane_ransac(&corridor_pts, &Point3::origin(), &cfg)
+                    .ok()
+                    .filter(|f| {
+                        f.plane.normal.dot(&first.plane.normal) >= g.corridor_max_angle_deg.to_radians().cos()
+                    });
+                let (plane, inliers): (Plane, Vec<usize>) = match fit {
+                    Some(fit) => (fit.plane, fit.inliers.iter().map(|&i| corridor[i]).collect()),
+                    None => (first.plane, first.inliers.clone()),
+                };
+                {
+                    tracing::debug!(
+                        "ground: {} candidates, first h {h0:.4} ({} inliers), corridor {} → h {:.4} ({} inliers), normal {:?}",
+                        pts.len(),
+                        first.inliers.len(),
+                        corridor.len(),
+                        plane.offset,
+                        inliers.len(),
+                        plane.normal
+                    );
+                }
+                // The road normal points up: −y in the camera frame, within 15°.
+                if -plane.normal.y >= g.max_tilt_deg.to_radians().cos() {
+                    height = Some(plane.offset);
+                    road_points = inliers.iter().map(|&i| ids[i]).collect();
+                }
+            }
+        }
+        (height, road_points, frames_used.len())
+    }
+
+    /// Fits the road plane; in the estimate mode scales the reconstruction to put the camera at
+    /// [`crate::sfm::SfmConfig::camera_height_m`] over it. Marks the road's points [`PointStatus::Ground`].
+    pub(super) fn ground(
+        &mut self,
+        camera: &PinholeCamera,
+        stats: &mut SfmStats,
+    ) -> (Option<Plane>, ScaleSource) {
+        let (height, mut road_points, frames_used) = self.road_in_camera(camera);
+        stats.ground_fits = frames_used;
+        stats.frame_height_median = height;
+        let mut scale_source = match self.config.pose_mode {
+            PoseMode::Given => ScaleSource::GivenPoses,
+            PoseMode::Estimate => ScaleSource::Unknown,
+        };
+        if self.config.pose_mode == PoseMode::Estimate
+            && let Some(median) = height
+            && median > 1e-9
+        {
+            let s = self.config.camera_height_m / median;
+            self.apply_scale(s);
+            stats.scale_factor = Some(s);
+            scale_source = ScaleSource::CameraHeight {
+                height: self.config.camera_height_m,
+            };
+        }
+        if scale_source == ScaleSource::Unknown {
+            return (None, scale_source);
+        }
+        road_points.sort_unstable();
+        road_points.dedup();
+        let pts: Vec<Point3<f64>> = road_points.iter().map(|&j| self.points[j].position).collect();
+        let first_centre = self
+            .registered_order
+            .iter()
+            .filter_map(|&f| self.poses[f])
+            .map(|p| Point3::from(p.inverse().translation()))
+            .next()
+            .unwrap_or_else(Point3::origin);
+        let Ok(fit) = fit_plane_ransac(&pts, &first_centre, &self.config.ground) else {
+            return (None, scale_source);
+        };
+        for &i in &fit.inliers {
+            self.points[road_points[i]].status = PointStatus::Ground;
+        }
+        let mut cam_heights: Vec<f64> = self
+            .poses
+            .iter()
+            .flatten()
+            .map(|p| {
+                fit.plane
+                    .signed_distance(&Point3::from(p.inverse().translation()))
+            })
+            .collect();
+        cam_heights.sort_by(f64::total_cmp);
+        stats.camera_height_m = cam_heights.get(cam_heights.len() / 2).copied();
+        (Some(fit.plane), scale_source)
+    }
+
+    /// Scales the poses' translations and the points by `s`.
+    fn apply_scale(&mut self, s: f64) {
+        for p in self.poses.iter_mut().flatten() {
+            *p = CameraFromWorld::from_isometry(nalgebra::Isometry3::from_parts(
+                Translation3::from(p.translation() * s),
+                UnitQuaternion::from_rotation_matrix(&p.rotation()),
+            ));
+        }
+        for p in &mut self.points {
+            p.position = Point3::from(p.position.coords * s);
+        }
+    }
+}
