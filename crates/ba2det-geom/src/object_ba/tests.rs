@@ -6,15 +6,15 @@ use std::f64::consts::PI;
 use nalgebra::{Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
 use super::*;
 use crate::pose::{angle_distance, angle_distance_mod_pi, rotation_about_y};
 use crate::{Box3d, CameraFromWorld, Dimensions, GeometryError, Intrinsics, PinholeCamera, WorldFromCamera};
 
-/// A draw of a zero-mean normal with standard deviation `std`.
 fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
-    std * rng.sample::<f64, _>(StandardNormal)
+    let u1: f64 = rng.random_range(1e-12..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    std * (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
 }
 
 fn camera() -> PinholeCamera {
