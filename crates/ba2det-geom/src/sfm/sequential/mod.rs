@@ -16,10 +16,10 @@
 //! them to the reference camera with the camera's offset.
 
 //!
-//! The files follow those steps: [`segments`] splits the sequence at featureless runs and renumbers each
-//! segment's results; [`solve`] runs one segment through the stages on a [`solver::Solver`], whose per-track
-//! state is one [`solver::TrackState`] per track; [`initial_pair`], [`registration`], [`adjustment`],
-//! [`dynamics`], [`ground`] and [`output`] are its stages in order.
+//! The files follow those steps: `segments` splits the sequence at featureless runs and renumbers each
+//! segment's results; `solve` runs one segment through the stages on a `solver::Solver`, whose per-track
+//! state is one `solver::TrackState` per track; `initial_pair`, `registration`, `adjustment`, `dynamics`,
+//! `ground` and `output` are its stages in order.
 
 mod adjustment;
 mod dynamics;
@@ -174,7 +174,7 @@ impl SequentialSfm {
     /// A sequence is split into segments, each reconstructed on its own, at runs of featureless frames (fewer
     /// than [`SfmConfig::min_tracks`] live tracks) and, in the estimate mode, where registration fails
     /// ([`SplitReason`]); the segment with most registered frames is the returned reconstruction, the others
-    /// are in [`SfmResult::other_segments`], and [`SfmStats::segments`] says what happened to every frame.
+    /// are in [`SfmResult::other_segments`], and [`SfmStats::segments`](crate::sfm::SfmStats::segments) says what happened to every frame.
     /// `Skipped` only when no segment could be reconstructed (the reason of the longest one).
     pub fn finish(self) -> SfmOutcome {
         let SequentialSfm {

@@ -1,5 +1,5 @@
 //! The segment's reconstruction and statistics: poses converted to the reference camera, each point with its
-//! kept observations and reprojection RMSE, and the counts of [`SfmStats`].
+//! kept observations and reprojection RMSE, and the counts of [`crate::sfm::SfmStats`].
 
 use crate::reconstruction::{PointObservation, PointStatus, ReconstructedFrame, ScenePoint};
 use crate::sfm::report::SfmStats;
