@@ -114,14 +114,14 @@ pub struct DetectorConfig {
     /// Hidden channels of each head (of the shared trunk with [`Self::shared_head`]).
     pub head_channels: usize,
     /// One 3×3 convolution (+ ReLU) shared by every head, each head then a 1×1 convolution, instead of a 3×3
-    /// convolution per head. Off by default: on the CPU benchmark a 64-channel shared trunk made a step only
-    /// about 13 % faster and was behind at equal steps (LET-AP@0.5 0.096 vs 0.109 after 200 steps).
+    /// convolution per head. Off by default: on the CPU benchmark a shared trunk saved little time per step
+    /// and learned less per step than separate heads.
     pub shared_head: bool,
     /// Give the heads each output cell's viewing ray (`(u − cx) / fx`, `(v − cy) / fy` of the cell centre, from
     /// the image's intrinsics) as two extra input channels. The observation angle α the orientation head
     /// predicts is `ry − azimuth`; without the ray a translation-invariant network must read the azimuth from
-    /// the car's appearance alone, and after 400 steps on the CPU benchmark it had not: α stayed at its bin
-    /// centres (median yaw error 25°, growing with the azimuth).
+    /// the car's appearance alone, and on the CPU benchmark it did not learn to: α stayed at its bin centres,
+    /// with a yaw error that grew with the azimuth.
     pub ray_input: bool,
     /// Give truncated objects — a 3D label whose projected 3D centre lies outside the image — every 3D target,
     /// assigned at their 2D box centre with the offset reaching out of the image

@@ -30,16 +30,16 @@ use crate::targets::bin_center;
 /// bird's-eye view by IoU > 0.1.
 ///
 /// CenterNet's 3×3 max-pool peaks keep only the stronger of two cars whose projected centres fall in
-/// neighbouring cells, as in a row of parked cars: on the benchmark's held-out videos 433 of the 676 largely
-/// occluded cars within 50 m have such a neighbour. The box NMS keeps both, since they lie at different
-/// depths, and drops the duplicates that neighbouring cells of one car decode to.
+/// neighbouring cells, as in a row of parked cars, where most largely occluded cars have such a neighbour.
+/// The box NMS keeps both, since they lie at different depths, and drops the duplicates that neighbouring
+/// cells of one car decode to.
+///
+/// The depth confidence ranks a detection whose depth the network is unsure of below a confident one of the
+/// same heatmap score: a 3D box is only as good as its depth, which the heatmap score does not measure.
 ///
 /// The candidates, the NMS IoU and the two depth-confidence weights were chosen on two synthetic videos of
-/// seed 2, not the benchmark's. For the benchmark detector the decoding raised LET-AP@0.5 of cars ≤ 50 m
-/// there from 57.4 to 65.6 %, against the 3×3 peaks of [`DecodeConfig::max_pool_peaks`] (50 per image, no
-/// box NMS), and on the benchmark's held-out videos from 52.4 to 65.1 %. The depth confidence alone had
-/// raised it from 48.1 to 50.1 % (3D AP@0.5 26.4 → 28.9 %) on the older 1000-step detector, and from 16.6 to
-/// 21.6 % for one trained on pseudo labels. [`DecodeConfig::heatmap_only`] leaves the score alone.
+/// seed 2, not the benchmark's; the README's benchmark section gives what they changed there against the 3×3
+/// peaks of [`DecodeConfig::max_pool_peaks`]. [`DecodeConfig::heatmap_only`] leaves the score alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeConfig {
