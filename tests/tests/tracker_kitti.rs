@@ -26,16 +26,16 @@ use ba2det_geom::track3d::{Detection3d, FallbackAssociation, TrackerConfig};
 use ba2det_geom::{Box3d, CameraFromWorld, Tracker3d};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 const LABELS: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/../../shared/data/kitti-tracking-labels/label_02"
 );
 
+/// A draw from the normal distribution of mean 0 and standard deviation `std`.
 fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    std * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    std * rng.sample::<f64, _>(StandardNormal)
 }
 
 /// One sequence's GT cars per frame: `(gt track id, box)`.

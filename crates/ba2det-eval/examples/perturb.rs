@@ -1,13 +1,13 @@
 //! Makes the fixed perturbed prediction set used to illustrate the metrics, and prints its table.
 //!
 //! ```text
-//! cargo run --release -p ba2det-eval --example perturb -- [LABEL_02_DIR] [SEQUENCE] [OUT_DIR]
+//! cargo run --release -p ba2det-eval --example perturb -- [--labels LABEL_02_DIR] [--sequence SSSS] [--out DIR]
 //! ```
 //!
-//! Defaults: `../shared/data/kitti-tracking-labels/label_02`, sequence `0001`, `target/perturbed-0001`. Writes
-//! `OUT_DIR/label_02/SSSS.txt` (score in the 18th column) and `OUT_DIR/gt/label_02/SSSS.txt` (that sequence's
-//! GT alone), then prints the evaluation table (the same as `ba2det-cli eval --gt OUT_DIR/gt/label_02 --pred
-//! OUT_DIR/label_02`) and the pseudo-label quality of the perturbed set.
+//! Defaults: `../shared/data/kitti-tracking-labels/label_02`, sequence `0001`, `target/perturbed-SSSS`. Writes
+//! `OUT/label_02/SSSS.txt` (score in the 18th column) and `OUT/gt/label_02/SSSS.txt` (that sequence's
+//! GT alone), then prints the evaluation table (the same as `ba2det-cli eval --gt OUT/gt/label_02 --pred
+//! OUT/label_02`) and the pseudo-label quality of the perturbed set.
 //!
 //! Recipe (deterministic: SplitMix64 seeded with 2024, Box–Muller normals, objects in file order, DontCare
 //! lines dropped), per object with a 3D box:
@@ -20,6 +20,10 @@
 //! - score `clamp(0.95 − 3 |ε| + N(0, 0.05), 0.05, 0.99)`;
 //! - per frame, with probability 0.15, one false-positive Car (depth U(5, 60) m, x U(−10, 10) m, 2D box
 //!   100×50 px at a random place, score U(0.05, 0.6)).
+//!
+//! The generator and the normals are written out here on purpose, not taken from `rand` / `rand_distr`: the
+//! recipe must be reproducible outside Rust (the KITTI-devkit comparison rebuilds the same prediction set), and
+//! SplitMix64 with Box–Muller is a few lines in any language, with a stream no library version can change.
 
 use std::path::PathBuf;
 
@@ -30,7 +34,22 @@ use ba2det_eval::{
     EvalConfig, Frames, Layout, PseudoLabelConfig, evaluate, load_labels, pseudo_label_quality,
 };
 use ba2det_geom::{Box2d, Dimensions, alpha_from_yaw, pose::wrap_angle};
+use clap::Parser;
 use nalgebra::{Point3, Vector3};
+
+/// Writes a perturbed copy of one KITTI tracking sequence's labels and prints its evaluation.
+#[derive(Parser)]
+struct Args {
+    /// KITTI tracking label folder (`label_02`).
+    #[arg(long, default_value = "../shared/data/kitti-tracking-labels/label_02")]
+    labels: PathBuf,
+    /// Sequence perturbed (`SSSS`).
+    #[arg(long, default_value = "0001")]
+    sequence: String,
+    /// Folder that receives the perturbed and the GT label files (default: `target/perturbed-SSSS`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
 
 /// SplitMix64: a tiny, portable, seeded generator (no dependency, same stream everywhere).
 struct SplitMix64(u64);
@@ -124,18 +143,12 @@ fn perturb(gt: &[TrackedObject], seed: u64) -> Vec<TrackedObject> {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let labels = PathBuf::from(
-        args.first()
-            .cloned()
-            .unwrap_or_else(|| "../shared/data/kitti-tracking-labels/label_02".to_string()),
-    );
-    let sequence = args.get(1).cloned().unwrap_or_else(|| "0001".to_string());
-    let out = PathBuf::from(
-        args.get(2)
-            .cloned()
-            .unwrap_or_else(|| format!("target/perturbed-{sequence}")),
-    );
+    let Args {
+        labels,
+        sequence,
+        out,
+    } = Args::parse();
+    let out = out.unwrap_or_else(|| PathBuf::from(format!("target/perturbed-{sequence}")));
     let gt_lines = read_tracking_labels(&labels.join(format!("{sequence}.txt")))?;
     let pred_lines = perturb(&gt_lines, 2024);
     write_tracking_labels(&out.join("label_02").join(format!("{sequence}.txt")), &pred_lines)?;

@@ -2,37 +2,53 @@
 //!
 //! ```text
 //! cargo run --release -p ba2det-geom --example pseudo_boxes_synthetic -- [seeds…] [--verbose]
-//!     [--noise=METRES] [--density=POINTS_PER_M2] [--debug-track=ID]
+//!     [--noise METRES] [--density POINTS_PER_M2] [--debug-track ID]
 //! ```
-//! Prints, per seed, the BEV AP@0.5 and median centre error of the complete pseudo boxes of static cars within
-//! 50 m, and the recall of all static cars within 50 m at BEV IoU 0.5 (see `cluster::synthetic::evaluate`).
+//! Prints, per seed (default 101 to 105), the BEV AP@0.5 and median centre error of the complete pseudo boxes of
+//! static cars within 50 m, and the recall of all static cars within 50 m at BEV IoU 0.5 (see
+//! `cluster::synthetic::evaluate`). It only prints, so it takes no output folder.
 
 use ba2det_geom::boxfit::{BoxFitConfig, fit_objects};
 use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene, WorldPseudoBox, evaluate};
 use ba2det_geom::cluster::{ClusterConfig, double_cluster};
 use ba2det_geom::iou::bev_iou;
 use ba2det_geom::track2d::{TrackerConfig, link_tracks};
+use clap::Parser;
+
+/// DoubleClustering + box fitting on synthetic reconstructions with known ground truth.
+#[derive(Parser)]
+struct Args {
+    /// Seeds of the synthetic scenes (none: 101 to 105).
+    seeds: Vec<u64>,
+    /// Prints every fitted object against its ground truth.
+    #[arg(long)]
+    verbose: bool,
+    /// Position noise of the reconstructed points, metres (default: `SceneConfig::default`'s).
+    #[arg(long)]
+    noise: Option<f64>,
+    /// Points per square metre of car surface (default: `SceneConfig::default`'s).
+    #[arg(long)]
+    density: Option<f64>,
+    /// Prints the clustering of this ground-truth track.
+    #[arg(long)]
+    debug_track: Option<i64>,
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let verbose = args.iter().any(|a| a == "--verbose");
-    let mut seeds: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let args = Args::parse();
+    let verbose = args.verbose;
+    let mut seeds = args.seeds.clone();
     if seeds.is_empty() {
         seeds = vec![101, 102, 103, 104, 105];
     }
     let fit_config = BoxFitConfig::default();
     let mut sums = [0.0; 3];
     for &seed in &seeds {
-        let flag = |name: &str| {
-            args.iter()
-                .find_map(|a| a.strip_prefix(name))
-                .and_then(|v| v.parse::<f64>().ok())
-        };
         let defaults = SceneConfig::default();
         let scene_config = SceneConfig {
             seed,
-            position_noise: flag("--noise=").unwrap_or(defaults.position_noise),
-            car_density: flag("--density=").unwrap_or(defaults.car_density),
+            position_noise: args.noise.unwrap_or(defaults.position_noise),
+            car_density: args.density.unwrap_or(defaults.car_density),
             ..defaults
         };
         let scene = SyntheticScene::generate(&scene_config)?;
@@ -54,11 +70,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &scene.boxes_per_frame,
             &fit_config,
         );
-        if let Some(debug) = args
-            .iter()
-            .find_map(|a| a.strip_prefix("--debug-track="))
-            .and_then(|v| v.parse::<i64>().ok())
-        {
+        if let Some(debug) = args.debug_track {
             let config = ClusterConfig::default();
             let index = ba2det_geom::cluster::BoxPointIndex::new(&scene.reconstruction);
             let own_total = scene

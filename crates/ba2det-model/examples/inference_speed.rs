@@ -5,18 +5,31 @@
 //! cargo run --release -p ba2det-model --example inference_speed [-- CONFIG_JSON]
 //! ```
 //! The default model is the CPU benchmark detector (`configs/detector_cpu_synth.toml`'s `[model]`); pass a
-//! checkpoint's `model.json` to time another. Weights are random: speed does not depend on them.
+//! checkpoint's `model.json` to time another. Weights are random: speed does not depend on them. It only prints,
+//! one line per input size, so it takes no output folder.
 
+use std::path::PathBuf;
 use std::time::Instant;
 
 use ba2det_geom::{Intrinsics, PinholeCamera};
 use ba2det_model::{DecodeConfig, DetectorConfig, decode};
 use burn::prelude::*;
+use clap::Parser;
+
+/// Times forward + decode of the detector on the CPU.
+#[derive(Parser)]
+struct Args {
+    /// A checkpoint's `model.json` (default: the CPU benchmark detector).
+    config: Option<PathBuf>,
+}
 
 fn main() {
-    let base: DetectorConfig = match std::env::args().nth(1) {
-        Some(path) => serde_json::from_slice(&std::fs::read(&path).unwrap_or_else(|e| panic!("{path}: {e}")))
-            .unwrap_or_else(|e| panic!("{path}: {e}")),
+    let base: DetectorConfig = match Args::parse().config {
+        Some(path) => {
+            let name = path.display();
+            serde_json::from_slice(&std::fs::read(&path).unwrap_or_else(|e| panic!("{name}: {e}")))
+                .unwrap_or_else(|e| panic!("{name}: {e}"))
+        }
         None => DetectorConfig {
             head_channels: 32,
             ..DetectorConfig::default()

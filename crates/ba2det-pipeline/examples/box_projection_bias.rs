@@ -1,6 +1,7 @@
 //! How an annotated 2D box compares with the projection of the same object's 3D box, on unoccluded,
 //! untruncated objects within 50 m: the bias that [`ba2det_geom::boxfit::box_agreement`] sees even for a perfect
-//! 3D box (a car's silhouette is smaller than its bounding box's projection).
+//! 3D box (a car's silhouette is smaller than its bounding box's projection). It only reads and prints, so it
+//! takes no output folder.
 //!
 //! ```text
 //! cargo run --release -p ba2det-pipeline --example box_projection_bias -- DATA_ROOT [DATA_ROOT…]
@@ -13,6 +14,14 @@ use std::path::PathBuf;
 
 use ba2det_data::kitti::{TrackingDataset, read_calib};
 use ba2det_geom::PinholeCamera;
+use clap::Parser;
+
+/// Compares annotated 2D boxes with the projections of their 3D boxes.
+#[derive(Parser)]
+struct Args {
+    /// KITTI tracking folders with 3D labels (`label_02/`, `calib/`, optionally `image_02/`).
+    data_roots: Vec<PathBuf>,
+}
 
 fn median(v: &mut [f64]) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -20,7 +29,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    for root in std::env::args().skip(1).map(PathBuf::from) {
+    for root in Args::parse().data_roots {
         let dataset = TrackingDataset::open(&root);
         let (mut w, mut h, mut iou) = (Vec::new(), Vec::new(), Vec::new());
         let names: Vec<String> = match &dataset {

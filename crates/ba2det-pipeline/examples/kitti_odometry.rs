@@ -2,32 +2,53 @@
 //! the trajectory error after a 7-DoF alignment, the scale error of the camera-height scale, and the speed.
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example kitti_odometry [-- DATA_DIR [OUT_DIR] [given|estimate]]
+//! cargo run --release -p ba2det-pipeline --example kitti_odometry [-- [--data DIR] [--out DIR] [--poses given|estimate]]
 //! ```
+//! Defaults: `../shared/data/kitti-odometry-seq1`, the temporary folder's `ba2det-kitti-odometry`, estimated poses.
 
 use std::path::PathBuf;
 
 use ba2det_geom::sfm::{PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{open_odometry, reconstruct_sequence};
+use clap::{Parser, ValueEnum};
+
+/// Where the camera poses come from.
+#[derive(Clone, Copy, ValueEnum)]
+enum Poses {
+    /// The dataset's poses, held fixed.
+    Given,
+    /// Monocular SfM, scaled by the camera height.
+    Estimate,
+}
+
+/// Reconstructs a KITTI odometry sequence and prints its trajectory error, scale error and speed.
+#[derive(Parser)]
+struct Args {
+    /// KITTI odometry sequence folder (default: `../shared/data/kitti-odometry-seq1`).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Folder that receives the reconstruction (default: the temporary folder's `ba2det-kitti-odometry`).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Where the camera poses come from.
+    #[arg(long, value_enum, default_value_t = Poses::Estimate)]
+    poses: Poses,
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().collect();
-    let data = args.get(1).map_or_else(
-        || {
-            PathBuf::from(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/../../../shared/data/kitti-odometry-seq1"
-            ))
-        },
-        PathBuf::from,
-    );
-    let out = args.get(2).map_or_else(
-        || std::env::temp_dir().join("ba2det-kitti-odometry"),
-        PathBuf::from,
-    );
-    let mode = match args.get(3).map(String::as_str) {
-        Some("given") => PoseMode::Given,
-        _ => PoseMode::Estimate,
+    let args = Args::parse();
+    let data = args.data.unwrap_or_else(|| {
+        PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/data/kitti-odometry-seq1"
+        ))
+    });
+    let out = args
+        .out
+        .unwrap_or_else(|| std::env::temp_dir().join("ba2det-kitti-odometry"));
+    let mode = match args.poses {
+        Poses::Given => PoseMode::Given,
+        Poses::Estimate => PoseMode::Estimate,
     };
     if !data.is_dir() {
         println!("skipping: {data:?} not found");

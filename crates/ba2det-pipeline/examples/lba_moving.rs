@@ -8,9 +8,10 @@
 //! `ba2det_pipeline::lba::refine_sequence` ("after": tracking + local BA, then the same gating).
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example lba_moving -- [--frames=N] [seeds…]
+//! cargo run --release -p ba2det-pipeline --example lba_moving -- [--frames N] [--out DIR] [seeds…]
 //! ```
-//! Writes each seed's dataset under `/tmp/ba2det-lba-moving/SEED/`.
+//! Writes each seed's dataset under `OUT/SEED/` (`--out`, default `/tmp/ba2det-lba-moving`); seeds default to
+//! 301 302, 60 frames each.
 
 use std::collections::HashMap;
 use std::f64::consts::PI;
@@ -21,14 +22,15 @@ use ba2det_data::synth::render_and_open;
 use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
 use ba2det_geom::{Box2d, Box3d, Dimensions, WorldFromCamera};
 use ba2det_pipeline::lba::{KeypointConfig, LbaConfig, gate_detections, refine_sequence};
+use clap::Parser;
 use nalgebra::Point3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
+/// A draw from the normal distribution of mean 0 and standard deviation `std`.
 fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    std * (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+    std * rng.sample::<f64, _>(StandardNormal)
 }
 
 /// Per-track biases of the simulated detector: relative depth and size.
@@ -102,14 +104,23 @@ fn simulate_detections(
         .collect()
 }
 
+/// Moving-car pseudo labels from tracking + object-centric local BA on rendered synthetic videos.
+#[derive(Parser)]
+struct Args {
+    /// Seeds of the synthetic videos, one video each (none: 301 302).
+    seeds: Vec<u64>,
+    /// Frames rendered per video.
+    #[arg(long, default_value_t = 60)]
+    frames: usize,
+    /// Folder that receives each seed's dataset, in `SEED/data`.
+    #[arg(long, default_value = "/tmp/ba2det-lba-moving")]
+    out: PathBuf,
+}
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let frames = args
-        .iter()
-        .find_map(|a| a.strip_prefix("--frames="))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(60);
-    let mut seeds: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let args = Args::parse();
+    let frames = args.frames;
+    let mut seeds = args.seeds;
     if seeds.is_empty() {
         seeds = vec![301, 302];
     }
@@ -134,7 +145,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..LbaConfig::default()
     };
     for seed in &seeds {
-        let dir = PathBuf::from(format!("/tmp/ba2det-lba-moving/{seed}"));
+        let dir = args.out.join(seed.to_string());
         let data = dir.join("data");
         let start = std::time::Instant::now();
         let dataset = render_and_open(&data, *seed, 1, frames, 1.0)?;

@@ -2,10 +2,10 @@
 //! hand-drawn 2D boxes of `tests/data/kitti-odometry-seq1-boxes.json`.
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example pseudo_odometry_seq1 -- [--estimate] [OUT_DIR]
+//! cargo run --release -p ba2det-pipeline --example pseudo_odometry_seq1 -- [--estimate] [--out DIR]
 //! ```
 //! Reconstructs the sequence (with the dataset's poses held fixed, or `--estimate` for monocular SfM scaled by
-//! the camera height), runs the pseudo-label stage and writes `OUT_DIR/{label_02,provenance,bev}/…` (default
+//! the camera height), runs the pseudo-label stage and writes `OUT/{label_02,provenance,bev}/…` (`--out`, default
 //! `/tmp/ba2det-pseudo-seq1`); prints each object's provenance.
 
 use std::path::{Path, PathBuf};
@@ -15,7 +15,19 @@ use ba2det_geom::Box2d;
 use ba2det_geom::sfm::{PoseMode, SfmConfig, SfmOutcome};
 use ba2det_pipeline::pseudo::{FrameLabels, PseudoConfig, pseudo_label, write_pseudo_labels};
 use ba2det_pipeline::reconstruct::{open_odometry, run_sfm};
+use clap::Parser;
 use serde::Deserialize;
+
+/// DoubleClustering and 3D pseudo boxes on the real KITTI odometry frames with hand-drawn 2D boxes.
+#[derive(Parser)]
+struct Args {
+    /// Estimate the poses by monocular SfM scaled by the camera height, instead of holding the dataset's fixed.
+    #[arg(long)]
+    estimate: bool,
+    /// Folder that receives the pseudo labels, their provenance and the bird's-eye views.
+    #[arg(long, default_value = "/tmp/ba2det-pseudo-seq1")]
+    out: PathBuf,
+}
 
 #[derive(Deserialize)]
 struct Fixture {
@@ -35,12 +47,7 @@ struct FixtureBox {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let estimate = args.iter().any(|a| a == "--estimate");
-    let out = args
-        .iter()
-        .find(|a| !a.starts_with("--"))
-        .map_or_else(|| PathBuf::from("/tmp/ba2det-pseudo-seq1"), PathBuf::from);
+    let Args { estimate, out } = Args::parse();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let data = root.join("../shared/data/kitti-odometry-seq1");
     if !data.is_dir() {

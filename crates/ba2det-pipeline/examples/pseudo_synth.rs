@@ -3,17 +3,19 @@
 //! labels with `ba2det_eval::pseudo_label_quality` (static cars, depth ≤ 50 m, BEV IoU 0.5).
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example pseudo_synth -- [--frames=N] [seeds…]
+//! cargo run --release -p ba2det-pipeline --example pseudo_synth -- [--frames N] [--out DIR] [seeds…]
 //! ```
-//! Writes each seed's dataset and pseudo-label outputs under `/tmp/ba2det-pseudo-synth/SEED/`. Also prints, against
-//! the hidden truth, the static points per parked car and the share of points on moving cars flagged dynamic.
-//! Tuning flags: `--box-cell=PX --box-fast=T --box-eig=E` (tracker inside boxes), `--contact=R` (ground-contact
+//! Writes each seed's dataset and pseudo-label outputs under `OUT/SEED/` (`--out`, default
+//! `/tmp/ba2det-pseudo-synth`); seeds default to 201 202 203. Also prints, against the hidden truth, the static
+//! points per parked car and the share of points on moving cars flagged dynamic.
+//! Tuning flags: `--box-cell PX --box-fast T --box-eig E` (tracker inside boxes), `--contact R` (ground-contact
 //! ratio, 0 off), `--no-refine` (no face refinement against the 2D boxes), `--silhouette` (scale the projections by the
-//! renderer's silhouette ratio 0.966 × 0.936 before comparing), `--min-gain=G` (refinement's minimum gain),
-//! `--keep-above=A` (boxes agreeing this well are not refined), `--min-agreement=A` (completeness
-//! gate on the 2D agreement, 0 off), `--min-span=DEG --min-points=N --min-extent=F` (the other completeness
-//! criteria), `--dump-corners=FRAME` (a PNG of the live tracks); `DIAG=1` prints every object and moving track,
-//! `DIAG_TRACK=ID` the per-box stage-1 figures and cluster points of one label track.
+//! renderer's silhouette ratio 0.966 × 0.936 before comparing), `--min-gain G` (refinement's minimum gain),
+//! `--keep-above A` (boxes agreeing this well are not refined), `--min-agreement A` (completeness
+//! gate on the 2D agreement, 0 off), `--min-span DEG --min-points N --min-extent F` (the other completeness
+//! criteria), `--dump-corners FRAME` (a PNG of the live tracks); `--diag` prints every object and moving track,
+//! `--diag-track ID` (with `--diag`) the per-box stage-1 figures and cluster points of one label track. `--help`
+//! lists them all.
 
 use std::path::PathBuf;
 
@@ -25,15 +27,71 @@ use ba2det_pipeline::pseudo::{
     IncompletePolicy, PseudoConfig, frame_labels, pseudo_label, write_pseudo_labels,
 };
 use ba2det_pipeline::reconstruct::{open_sequences, run_sfm};
+use clap::Parser;
+
+/// Pseudo-label quality on rendered synthetic videos, scored against their hidden 3D labels.
+#[derive(Parser)]
+struct Args {
+    /// Seeds of the synthetic videos, one video each (none: 201 202 203).
+    seeds: Vec<u64>,
+    /// Frames rendered per video.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Folder that receives each seed's dataset and pseudo labels, in `SEED/`.
+    #[arg(long, default_value = "/tmp/ba2det-pseudo-synth")]
+    out: PathBuf,
+    /// Tracker cell size inside boxes, pixels (`TrackerConfig::box_cell_size`).
+    #[arg(long)]
+    box_cell: Option<u32>,
+    /// Tracker FAST threshold inside boxes (`TrackerConfig::box_fast_threshold`).
+    #[arg(long)]
+    box_fast: Option<f32>,
+    /// Tracker minimum eigenvalue inside boxes (`TrackerConfig::box_min_eigenvalue`).
+    #[arg(long)]
+    box_eig: Option<f32>,
+    /// Ground-contact depth ratio (`SfmConfig::contact_depth_ratio`); 0: off.
+    #[arg(long)]
+    contact: Option<f64>,
+    /// Writes `corners_FRAME.png`, the live tracks of this frame, into the seed's folder.
+    #[arg(long)]
+    dump_corners: Option<usize>,
+    /// No face refinement of the fitted boxes against the 2D boxes.
+    #[arg(long)]
+    no_refine: bool,
+    /// Completeness gate on the 2D agreement (`CompletenessConfig::min_agreement`); 0: off.
+    #[arg(long)]
+    min_agreement: Option<f64>,
+    /// Scales the projected boxes by the renderer's silhouette ratio 0.966 × 0.936 before comparing them with
+    /// the 2D boxes.
+    #[arg(long)]
+    silhouette: bool,
+    /// Boxes agreeing at least this well with the 2D boxes are not refined (`RefineConfig::keep_above`).
+    #[arg(long)]
+    keep_above: Option<f64>,
+    /// The refinement's minimum gain in agreement (`RefineConfig::min_gain`).
+    #[arg(long)]
+    min_gain: Option<f64>,
+    /// Completeness: minimum view span, degrees (`CompletenessConfig::min_view_span_deg`).
+    #[arg(long)]
+    min_span: Option<f64>,
+    /// Completeness: minimum cluster points (`CompletenessConfig::min_points`).
+    #[arg(long)]
+    min_points: Option<usize>,
+    /// Completeness: minimum observed extent as a fraction of the box (`CompletenessConfig::min_extent_fraction`).
+    #[arg(long)]
+    min_extent: Option<f64>,
+    /// Prints every object and moving track against the hidden truth.
+    #[arg(long)]
+    diag: bool,
+    /// With `--diag`: the per-box stage-1 figures and cluster points of this label track.
+    #[arg(long)]
+    diag_track: Option<String>,
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let frames = args
-        .iter()
-        .find_map(|a| a.strip_prefix("--frames="))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(40);
-    let mut seeds: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let args = Args::parse();
+    let frames = args.frames;
+    let mut seeds = args.seeds.clone();
     if seeds.is_empty() {
         seeds = vec![201, 202, 203];
     }
@@ -49,7 +107,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ..PseudoLabelConfig::default()
     };
     for seed in seeds {
-        let dir = PathBuf::from(format!("/tmp/ba2det-pseudo-synth/{seed}"));
+        let dir = args.out.join(seed.to_string());
         let data = dir.join("data");
         let start = std::time::Instant::now();
         generate_dataset(
@@ -68,28 +126,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             pose_mode: PoseMode::Given,
             ..SfmConfig::default()
         };
-        let flag = |name: &str| -> Option<f64> {
-            args.iter()
-                .find_map(|a| a.strip_prefix(&format!("--{name}=")))
-                .and_then(|v| v.parse().ok())
-        };
-        if let Some(v) = flag("box-cell") {
-            sfm.tracker.box_cell_size = v as u32;
+        if let Some(v) = args.box_cell {
+            sfm.tracker.box_cell_size = v;
         }
-        if let Some(v) = flag("box-fast") {
-            sfm.tracker.box_fast_threshold = v as f32;
+        if let Some(v) = args.box_fast {
+            sfm.tracker.box_fast_threshold = v;
         }
-        if let Some(v) = flag("contact") {
+        if let Some(v) = args.contact {
             sfm.contact_depth_ratio = v;
         }
-        if let Some(v) = flag("box-eig") {
-            sfm.tracker.box_min_eigenvalue = v as f32;
+        if let Some(v) = args.box_eig {
+            sfm.tracker.box_min_eigenvalue = v;
         }
-        if let Some(frame) = flag("dump-corners") {
+        if let Some(frame) = args.dump_corners {
             dump_corners(
                 &input,
                 &sfm.tracker,
-                frame as usize,
+                frame,
                 &dir.join(format!("corners_{frame}.png")),
             )?;
         }
@@ -113,29 +166,29 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let labels = frame_labels(&sequence);
         let start = std::time::Instant::now();
         let mut base = PseudoConfig::default();
-        if args.iter().any(|a| a == "--no-refine") {
+        if args.no_refine {
             base.boxfit.refine.enabled = false;
         }
-        if let Some(v) = flag("min-agreement") {
+        if let Some(v) = args.min_agreement {
             base.boxfit.completeness.min_agreement = v;
         }
-        if args.iter().any(|a| a == "--silhouette") {
+        if args.silhouette {
             // The renderer's cars are rounder than their boxes (`examples/box_projection_bias`).
             base.boxfit.agreement.silhouette_scale = [0.966, 0.936];
         }
-        if let Some(v) = flag("keep-above") {
+        if let Some(v) = args.keep_above {
             base.boxfit.refine.keep_above = v;
         }
-        if let Some(v) = flag("min-gain") {
+        if let Some(v) = args.min_gain {
             base.boxfit.refine.min_gain = v;
         }
-        if let Some(v) = flag("min-span") {
+        if let Some(v) = args.min_span {
             base.boxfit.completeness.min_view_span_deg = v;
         }
-        if let Some(v) = flag("min-points") {
-            base.boxfit.completeness.min_points = v as usize;
+        if let Some(v) = args.min_points {
+            base.boxfit.completeness.min_points = v;
         }
-        if let Some(v) = flag("min-extent") {
+        if let Some(v) = args.min_extent {
             base.boxfit.completeness.min_extent_fraction = v;
         }
         let complete = pseudo_label(&sequence.name, reconstruction, &labels, &base)?;
@@ -176,7 +229,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         pooled.1.extend(complete_frames);
         pooled.2.extend(fitted_frames);
         pooled_seeds += 1;
-        print_point_diagnostics(seed, reconstruction, &sequence, &complete);
+        print_point_diagnostics(seed, reconstruction, &sequence, &complete, &args);
         let counts = complete.provenance.counts;
         println!(
             "seed {seed}: {} frames, {} points (render {render_s:.0} s, SfM {sfm_s:.1} s, pseudo {pseudo_s:.2} s); objects complete/incomplete/2D/moving/rejected {counts:?}",
@@ -219,12 +272,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 }
 
 /// Where the reconstructed points lie relative to the hidden ground truth: points per static car (≤ 50 m),
-/// their distance to the car's box surface, and the share of points on moving cars flagged dynamic.
+/// their distance to the car's box surface, and the share of points on moving cars flagged dynamic; with
+/// `--diag`, every moving track and object.
 fn print_point_diagnostics(
     seed: u64,
     reconstruction: &ba2det_geom::Reconstruction,
     sequence: &ba2det_data::kitti::dataset::Sequence,
     labels: &ba2det_pipeline::pseudo::PseudoLabels,
+    args: &Args,
 ) {
     use ba2det_geom::{Box3d, PointStatus, pose::CameraFromCamera};
     use std::collections::{BTreeMap, HashSet};
@@ -376,7 +431,7 @@ fn print_point_diagnostics(
         .filter(|o| o.outcome == ba2det_geom::cluster::ClusterOutcome::Object)
         .map(|o| o.points.iter().filter(|p| moving_static_ids.contains(p)).count())
         .sum();
-    if std::env::var("DIAG").is_ok() {
+    if args.diag {
         for (id, (st, dy, mut k, mut hgt)) in per_track {
             k.sort_by(f64::total_cmp);
             hgt.sort_by(f64::total_cmp);
@@ -396,7 +451,7 @@ fn print_point_diagnostics(
             );
         }
     }
-    if std::env::var("DIAG").is_ok() {
+    if args.diag {
         // Per object: what clustering concluded against the hidden truth.
         let mut world_gt: BTreeMap<i64, Box3d> = BTreeMap::new();
         for l in &sequence.labels {
@@ -438,8 +493,8 @@ fn print_point_diagnostics(
                 "    [static in GT box {inside}, cluster {} of which in box {own}] ",
                 object.points.len()
             );
-            if let (Ok(want), Some(b)) = (std::env::var("DIAG_TRACK"), gt_box)
-                && r.label_track_ids.iter().any(|t| t.to_string() == want)
+            if let (Some(want), Some(b)) = (&args.diag_track, gt_box)
+                && r.label_track_ids.iter().any(|t| t.to_string() == *want)
             {
                 println!("\n      GT {b:?}\n      fit {:?}", r.box_in_world);
                 for &p in &object.points {

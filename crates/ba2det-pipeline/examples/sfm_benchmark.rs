@@ -5,23 +5,23 @@
 //! (51 real frames, poses estimated) when that folder exists.
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- [--seed=1] [--frames=100]
-//!     [--modes=given,estimate] [--data=DIR] [--render-only] [--out=DIR] [--no-kitti] [--dense-probe=N]
+//! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- [--seed 1] [--frames 100]
+//!     [--modes given,estimate] [--data DIR] [--render-only] [--out DIR] [--no-kitti] [--dense-probe N]
 //! ```
 //!
-//! - `--data=DIR`: render into DIR (kept), or reuse the dataset already there if its `synth.json` has the same
+//! - `--data DIR`: render into DIR (kept), or reuse the dataset already there if its `synth.json` has the same
 //!   seed and frame count; without it a temporary folder is used.
-//! - `--dense-probe=N`: only time one dense `N × N` Cholesky (nalgebra), the per-step cost of the global BA before
+//! - `--dense-probe N`: only time one dense `N × N` Cholesky (nalgebra), the per-step cost of the global BA before
 //!   the envelope solver (N = 6 × cameras; 6000 for 1000 frames).
 //! - `--render-only`: render and stop. Rendering a long sequence in one process and reconstructing it in a second
-//!   (`--data=DIR` again) keeps the rendering's memory out of the reconstruction's peak.
+//!   (`--data DIR` again) keeps the rendering's memory out of the reconstruction's peak.
 //!
 //! Memory run (issue 4: 1000 frames within 4 GiB):
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- --frames=1000 --data=/tmp/synth1000 --render-only
-//! timeout 1800 cargo run --release -p ba2det-pipeline --example sfm_benchmark -- --frames=1000 \
-//!     --data=/tmp/synth1000 --modes=estimate
+//! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- --frames 1000 --data /tmp/synth1000 --render-only
+//! timeout 1800 cargo run --release -p ba2det-pipeline --example sfm_benchmark -- --frames 1000 \
+//!     --data /tmp/synth1000 --modes estimate
 //! ```
 //!
 //! Stages (from [`ba2det_geom::sfm::StageTimes`] and the [`ba2det_pipeline::reconstruct::SequenceReport`]):
@@ -37,57 +37,54 @@ use std::time::Instant;
 use ba2det_data::synth::{SynthConfig, generate_dataset};
 use ba2det_geom::sfm::{PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{SequenceReport, open_odometry, open_sequences, reconstruct_sequence};
+use clap::{Parser, ValueEnum};
 
-struct Args {
-    seed: u64,
-    frames: usize,
-    modes: Vec<PoseMode>,
-    data: Option<PathBuf>,
-    out: Option<PathBuf>,
-    render_only: bool,
-    kitti: bool,
-    dense_probe: Option<usize>,
+/// Which poses a reconstruction uses.
+#[derive(Clone, Copy, ValueEnum)]
+enum Mode {
+    /// The dataset's poses, held fixed.
+    Given,
+    /// Monocular SfM, metric scale from the camera height.
+    Estimate,
 }
 
-fn parse_args() -> Result<Args, Box<dyn std::error::Error>> {
-    let mut args = Args {
-        seed: 1,
-        frames: 100,
-        modes: vec![PoseMode::Given, PoseMode::Estimate],
-        data: None,
-        out: None,
-        render_only: false,
-        kitti: true,
-        dense_probe: None,
-    };
-    for a in std::env::args().skip(1) {
-        let (key, value) = a.split_once('=').unwrap_or((a.as_str(), ""));
-        match key {
-            "--seed" => args.seed = value.parse()?,
-            "--frames" => args.frames = value.parse()?,
-            "--data" => args.data = Some(PathBuf::from(value)),
-            "--out" => args.out = Some(PathBuf::from(value)),
-            "--render-only" => args.render_only = true,
-            "--no-kitti" => args.kitti = false,
-            "--dense-probe" => args.dense_probe = Some(value.parse()?),
-            "--modes" => {
-                args.modes = value
-                    .split(',')
-                    .map(|m| match m {
-                        "given" => Ok(PoseMode::Given),
-                        "estimate" => Ok(PoseMode::Estimate),
-                        other => Err(format!("unknown mode {other:?} (given, estimate)")),
-                    })
-                    .collect::<Result<_, _>>()?;
-            }
-            other => {
-                return Err(
-                    format!("unknown argument {other:?}; see the doc comment of sfm_benchmark.rs").into(),
-                );
-            }
+impl From<Mode> for PoseMode {
+    fn from(mode: Mode) -> Self {
+        match mode {
+            Mode::Given => PoseMode::Given,
+            Mode::Estimate => PoseMode::Estimate,
         }
     }
-    Ok(args)
+}
+
+/// Speed and memory benchmark of the reconstruction on a rendered synthetic sequence.
+#[derive(Parser)]
+struct Args {
+    /// Seed of the rendered sequence.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Frames rendered.
+    #[arg(long, default_value_t = 100)]
+    frames: usize,
+    /// Pose modes reconstructed, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Mode::Given, Mode::Estimate])]
+    modes: Vec<Mode>,
+    /// Render into this folder (kept), or reuse the dataset already there if its `synth.json` has the same seed
+    /// and frame count (default: a temporary folder).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Folder that receives the reconstructions (default: a temporary folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Render and stop.
+    #[arg(long)]
+    render_only: bool,
+    /// Do not time `../shared/data/kitti-odometry-seq1`.
+    #[arg(long)]
+    no_kitti: bool,
+    /// Only time one dense `N × N` Cholesky (nalgebra).
+    #[arg(long)]
+    dense_probe: Option<usize>,
 }
 
 /// Peak resident set size of this process (`VmHWM` of `/proc/self/status`), when the platform has it.
@@ -183,7 +180,7 @@ fn dense_probe(n: usize) {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args = parse_args()?;
+    let args = Args::parse();
     if let Some(n) = args.dense_probe {
         dense_probe(n);
         return Ok(());
@@ -221,7 +218,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let inputs = open_sequences(&data, None)?;
     for input in &inputs {
-        for &mode in &args.modes {
+        for mode in args.modes.iter().map(|&m| PoseMode::from(m)) {
             let sfm = SfmConfig {
                 pose_mode: mode,
                 ..SfmConfig::default()
@@ -237,7 +234,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env!("CARGO_MANIFEST_DIR"),
         "/../../../shared/data/kitti-odometry-seq1"
     ));
-    if args.kitti && args.frames == 100 {
+    if !args.no_kitti && args.frames == 100 {
         if kitti.is_dir() {
             let input = open_odometry(&kitti)?;
             let dir = out.join("kitti-odometry-seq1-estimate");

@@ -2,9 +2,10 @@
 //! box fit only vs box fit + G_θ, on synthetic seeds the stage was not tuned on.
 //!
 //! ```text
-//! cargo run --release -p ba2det-train --example gba_ablation -- [--frames=N] [--sequences=S] [seeds…]
-//!     [--min-agreement=A] [--complete-agreement=A] [--legacy] [--no-select] [--no-refine-learned] [--rendered-only]
+//! cargo run --release -p ba2det-train --example gba_ablation -- [--frames N] [--sequences S] [--out DIR] [seeds…]
+//!     [--min-agreement A] [--complete-agreement A] [--legacy] [--no-select] [--no-refine-learned] [--rendered-only]
 //! ```
+//! Seeds default to 401 402, with 3 sequences of 40 frames each.
 //! `--complete-agreement` overrides the completeness gate of box fitting (`CompletenessConfig::min_agreement`);
 //! `--legacy` restores the settings from before the 2D-agreement checks (no face refinement, no agreement
 //! gates, completeness at 30° / 30 points / 80 % extent); `--no-select` keeps the fitted boxes of incomplete objects out of the choice (`GbaConfig::select_by_agreement`),
@@ -21,7 +22,7 @@
 //!    points from ground truth, no rendering or SfM), G_θ trained on S scenes of the seed and applied to a
 //!    held-out one; objects scored against the hidden static cars within 50 m of the trajectory.
 //!
-//! Writes under `/tmp/ba2det-gba-ablation/SEED/`.
+//! Writes under `OUT/SEED/` (`--out`, default `/tmp/ba2det-gba-ablation`).
 
 use std::path::{Path, PathBuf};
 
@@ -37,6 +38,42 @@ use ba2det_train::stages::gba::{
     GbaConfig, LabelledSequence, complete_objects, complete_sequence, learner::train_learner,
 };
 use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
+use clap::Parser;
+
+/// The GBA-Learner ablation on synthetic seeds: box fit only vs box fit + G_θ.
+#[derive(Parser)]
+struct Args {
+    /// Seeds, one measurement of each kind per seed (none: 401 402).
+    seeds: Vec<u64>,
+    /// Frames rendered per sequence.
+    #[arg(long, default_value_t = 40)]
+    frames: usize,
+    /// Sequences rendered per seed (and synthetic scenes G_θ trains on at reconstruction level).
+    #[arg(long, default_value_t = 3)]
+    sequences: usize,
+    /// Folder that receives each seed's dataset and run, in `SEED/`.
+    #[arg(long, default_value = "/tmp/ba2det-gba-ablation")]
+    out: PathBuf,
+    /// Overrides the G_θ gate on the 2D agreement (`GbaConfig::min_agreement`, 0 off).
+    #[arg(long)]
+    min_agreement: Option<f64>,
+    /// Overrides the completeness gate of box fitting (`CompletenessConfig::min_agreement`).
+    #[arg(long)]
+    complete_agreement: Option<f64>,
+    /// The settings from before the 2D-agreement checks: no face refinement, no agreement gates, completeness
+    /// at 30° / 30 points / 80 % extent.
+    #[arg(long)]
+    legacy: bool,
+    /// Keeps the fitted boxes of incomplete objects out of the choice (`GbaConfig::select_by_agreement` off).
+    #[arg(long)]
+    no_select: bool,
+    /// Leaves G_θ's boxes unrefined (`GbaConfig::refine_learned` off).
+    #[arg(long)]
+    no_refine_learned: bool,
+    /// Skips the reconstruction-level measurement.
+    #[arg(long)]
+    rendered_only: bool,
+}
 
 type Error = Box<dyn std::error::Error>;
 
@@ -77,8 +114,9 @@ fn quality(
     Ok((q.recall[0].recall, q.recall[0].precision, q.num_labels, q.num_gt))
 }
 
-fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f64>) -> Result<(), Error> {
-    let dir = PathBuf::from(format!("/tmp/ba2det-gba-ablation/{seed}"));
+fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
+    let (frames, sequences, min_agreement) = (args.frames, args.sequences, args.min_agreement);
+    let dir = args.out.join(seed.to_string());
     let data = dir.join("data");
     let run = dir.join("run");
     let start = std::time::Instant::now();
@@ -89,15 +127,10 @@ fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f6
     if let Some(a) = min_agreement {
         config.gba.min_agreement = a;
     }
-    let args: Vec<String> = std::env::args().collect();
-    if let Some(a) = args
-        .iter()
-        .find_map(|a| a.strip_prefix("--complete-agreement="))
-        .and_then(|v| v.parse().ok())
-    {
+    if let Some(a) = args.complete_agreement {
         config.pseudo.boxfit.completeness.min_agreement = a;
     }
-    if args.iter().any(|a| a == "--legacy") {
+    if args.legacy {
         // The settings before the 2D-agreement checks: no refinement, no gates, the old completeness limits.
         let boxfit = &mut config.pseudo.boxfit;
         boxfit.refine.enabled = false;
@@ -107,10 +140,10 @@ fn rendered(seed: u64, frames: usize, sequences: usize, min_agreement: Option<f6
         boxfit.completeness.min_extent_fraction = 0.8;
         config.gba.min_agreement = 0.0;
     }
-    if args.iter().any(|a| a == "--no-select") {
+    if args.no_select {
         config.gba.select_by_agreement = false;
     }
-    if args.iter().any(|a| a == "--no-refine-learned") {
+    if args.no_refine_learned {
         config.gba.refine_learned = false;
     }
     let options = StageOptions {
@@ -245,29 +278,16 @@ fn reconstruction_level(seed: u64, sequences: usize) -> Result<(), Error> {
 }
 
 fn main() -> Result<(), Error> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let flag = |name: &str, default: usize| {
-        args.iter()
-            .find_map(|a| a.strip_prefix(name))
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(default)
-    };
-    let frames = flag("--frames=", 40);
-    let sequences = flag("--sequences=", 3);
-    let mut seeds: Vec<u64> = args.iter().filter_map(|a| a.parse().ok()).collect();
+    let args = Args::parse();
+    let mut seeds = args.seeds.clone();
     if seeds.is_empty() {
         seeds = vec![401, 402];
     }
-    let min_agreement = args
-        .iter()
-        .find_map(|a| a.strip_prefix("--min-agreement="))
-        .and_then(|v| v.parse().ok());
-    let rendered_only = args.iter().any(|a| a == "--rendered-only");
     for &seed in &seeds {
-        if !rendered_only {
-            reconstruction_level(seed, sequences)?;
+        if !args.rendered_only {
+            reconstruction_level(seed, args.sequences)?;
         }
-        rendered(seed, frames, sequences, min_agreement)?;
+        rendered(seed, &args)?;
     }
     Ok(())
 }

@@ -13,13 +13,13 @@ use ba2det_geom::{Box2d, Box3d, CameraFromCamera, Dimensions, Intrinsics, Pinhol
 use nalgebra::{Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 
 use super::*;
 
+/// A draw from the normal distribution of mean 0 and standard deviation `std`.
 fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
-    let u1: f64 = rng.random_range(1e-12..1.0);
-    let u2: f64 = rng.random_range(0.0..1.0);
-    std * (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
+    std * rng.sample::<f64, _>(StandardNormal)
 }
 
 fn camera() -> PinholeCamera {
