@@ -29,12 +29,9 @@ fn every_config_file_parses_into_its_typed_config() {
             ba2det_train::config::TrainingConfig::from_toml_file(&path)
                 .unwrap_or_else(|e| panic!("{name} does not parse as TrainingConfig: {e}"));
         } else if name.starts_with("ba2det_") {
-            let config = ba2det_train::Ba2detConfig::from_toml_file(&path)
-                .unwrap_or_else(|e| panic!("{name} does not parse as Ba2detConfig: {e}"));
-            config
-                .demo
-                .validate()
-                .unwrap_or_else(|e| panic!("{name}: invalid [demo] section: {e}"));
+            // Parses the stages' sections and the [demo] section and validates both.
+            ba2det_train::demo::DemoRunConfig::from_toml_file(&path)
+                .unwrap_or_else(|e| panic!("{name} does not parse as DemoRunConfig: {e}"));
         } else if name.starts_with("pseudo_") {
             toml::from_str::<ba2det_pipeline::pseudo::PseudoConfig>(&text)
                 .unwrap_or_else(|e| panic!("{name} does not parse as PseudoConfig: {e}"));
@@ -57,8 +54,10 @@ fn the_whole_method_benchmark_trains_the_detector_benchmark_network() {
     let detector =
         ba2det_train::config::TrainingConfig::from_toml_file(&configs_dir().join("detector_cpu_synth.toml"))
             .expect("detector_cpu_synth.toml parses");
-    let whole = ba2det_train::Ba2detConfig::from_toml_file(&configs_dir().join("ba2det_cpu_synth.toml"))
-        .expect("ba2det_cpu_synth.toml parses");
+    let file =
+        ba2det_train::demo::DemoRunConfig::from_toml_file(&configs_dir().join("ba2det_cpu_synth.toml"))
+            .expect("ba2det_cpu_synth.toml parses");
+    let whole = &file.stages;
     let mut expected = detector.clone();
     // The demo fills in the sequences. The detector benchmark trains on every 4th frame of 38 videos for more
     // steps, the whole method on every frame of its 8 reconstructed videos; network, optimiser, augmentation,
@@ -68,11 +67,11 @@ fn the_whole_method_benchmark_trains_the_detector_benchmark_network() {
     expected.data.train_frame_step = whole.detector.data.train_frame_step;
     expected.epochs = whole.detector.epochs;
     assert_eq!(whole.detector, expected);
-    let synth = &whole.demo.synth;
+    let synth = &file.demo.synth;
     assert_eq!(
         (synth.seed, synth.sequences, synth.frames, synth.scale),
         (1, 10, 100, 1.0)
     );
-    assert_eq!(whole.demo.held_out_sequences, 2);
+    assert_eq!(file.demo.held_out_sequences, 2);
     assert_eq!(detector.data.val_sequences, ["0008", "0009"]);
 }

@@ -4,7 +4,8 @@
 
 use std::path::Path;
 
-use ba2det_train::{Ba2detConfig, StageOptions};
+use ba2det_train::StageOptions;
+use ba2det_train::demo::DemoRunConfig;
 
 /// The numeric cells of the headline table's rows (`| 0 % | 0/3 | round 1 | a | b | c | d | ratio |`).
 fn headline_rows(report: &str) -> Vec<Vec<String>> {
@@ -21,7 +22,7 @@ fn headline_rows(report: &str) -> Vec<Vec<String>> {
 #[test]
 fn the_quick_demo_writes_a_report_with_a_finite_headline_table() {
     let config_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/ba2det_quick.toml");
-    let config = Ba2detConfig::from_toml_file(&config_path).expect("the quick config parses");
+    let config = DemoRunConfig::from_toml_file(&config_path).expect("the quick config parses");
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("demo");
     let report = ba2det_train::demo::run_demo(

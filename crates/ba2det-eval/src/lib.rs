@@ -39,6 +39,7 @@
 mod error;
 pub mod frames;
 pub mod kitti;
+pub mod labels;
 pub mod load;
 pub mod matching;
 pub mod pseudo;

@@ -21,7 +21,7 @@ pub struct Series {
 /// Writes `header` and `rows` as CSV atomically.
 ///
 /// # Errors
-/// [`TrainError::Output`] naming the file.
+/// [`TrainError::Dataset`] naming the file.
 pub fn write_csv(path: &Path, header: &str, rows: &[String]) -> Result<(), TrainError> {
     let mut text = String::with_capacity(rows.len() * 64 + header.len() + 1);
     text.push_str(header);
@@ -30,7 +30,7 @@ pub fn write_csv(path: &Path, header: &str, rows: &[String]) -> Result<(), Train
         text.push_str(r);
         text.push('\n');
     }
-    write_atomic(path, text.as_bytes()).map_err(|e| TrainError::Output(e.to_string()))
+    write_atomic(path, text.as_bytes()).map_err(TrainError::from)
 }
 
 /// Reads the data rows (without the header) of a CSV written by [`write_csv`]; none when it is absent.
@@ -104,7 +104,7 @@ fn panel(series: &Series) -> RgbImage {
 /// Writes a PNG with one panel per series, two panels a row.
 ///
 /// # Errors
-/// [`TrainError::Output`] naming the file.
+/// [`TrainError::Dataset`] naming the file.
 pub fn write_curves_png(path: &Path, series: &[Series]) -> Result<(), TrainError> {
     let panels: Vec<RgbImage> = series.iter().map(panel).collect();
     let rows: Vec<RgbImage> = panels
@@ -112,5 +112,5 @@ pub fn write_curves_png(path: &Path, series: &[Series]) -> Result<(), TrainError
         .map(|pair| viz::hstack(pair, viz::DARK))
         .collect();
     let image = viz::vstack(&rows, viz::DARK);
-    write_png_atomic(path, &image).map_err(|e| TrainError::Output(e.to_string()))
+    write_png_atomic(path, &image).map_err(TrainError::from)
 }

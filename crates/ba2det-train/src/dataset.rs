@@ -92,7 +92,7 @@ impl DetectionDataset {
     /// warning; otherwise the first such error stops, naming the file.
     ///
     /// # Errors
-    /// The dataset's error naming the file; [`TrainError::Output`] naming the label-set file that is missing or
+    /// The dataset's error naming the file; [`TrainError::LabelSet`] naming the label-set file that is missing or
     /// malformed.
     pub fn from_label_set(
         dataset: &TrackingDataset,
@@ -107,9 +107,13 @@ impl DetectionDataset {
                 .load_sequence(name)
                 .map_err(TrainError::from)
                 .and_then(|sequence| {
-                    let (lines, heading) = read_label_set(labels, name).map_err(|e| {
-                        TrainError::Output(format!("label set {} sequence {name}: {e}", labels.display()))
-                    })?;
+                    let (lines, heading) =
+                        read_label_set(labels, name).map_err(|source| TrainError::LabelSet {
+                            action: "reading",
+                            dir: labels.to_path_buf(),
+                            sequence: name.clone(),
+                            source,
+                        })?;
                     Ok((sequence, lines, heading))
                 });
             let (sequence, lines, heading) = match loaded {

@@ -45,7 +45,89 @@ pub enum TrainError {
         /// The newest checkpoint written before it.
         last_checkpoint: Option<PathBuf>,
     },
-    /// A run-folder file cannot be written or read.
-    #[error("run folder: {0}")]
-    Output(String),
+    /// A step of the pipeline crate failed (opening or reconstructing a sequence, clustering and box fitting);
+    /// its message names the file or sequence.
+    #[error(transparent)]
+    Pipeline(#[from] ba2det_pipeline::PipelineError),
+    /// A label folder or ground truth cannot be read for scoring; the message names the folder or file.
+    #[error(transparent)]
+    Eval(#[from] ba2det_eval::EvalError),
+    /// A run-folder file or folder cannot be created, listed, copied or removed.
+    #[error("{action} {path}: {source}")]
+    Io {
+        /// What was being done: `creating`, `removing`, `copying`, `listing`, `reading`.
+        action: &'static str,
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// One sequence of a label set cannot be read or written.
+    #[error("{action} the labels of sequence {sequence} in {dir}: {source}")]
+    LabelSet {
+        /// `reading` or `writing`.
+        action: &'static str,
+        /// The label set folder.
+        dir: PathBuf,
+        /// The sequence.
+        sequence: String,
+        /// The label set's error, naming the file.
+        #[source]
+        source: ba2det_pipeline::PipelineError,
+    },
+    /// Tracking and object-centric local BA of one sequence failed.
+    #[error("tracking and refining sequence {sequence}: {source}")]
+    Refine {
+        /// The sequence.
+        sequence: String,
+        /// The refinement's error (an image that does not decode is named).
+        #[source]
+        source: ba2det_pipeline::PipelineError,
+    },
+    /// A sequence has neither a reconstruction in the run folder nor poses in the dataset.
+    #[error("sequence {sequence}: no reconstruction at {reconstruction} and no poses in the dataset")]
+    MissingPoses {
+        /// The sequence.
+        sequence: String,
+        /// Where its reconstruction was looked for.
+        reconstruction: PathBuf,
+    },
+    /// The synthetic dataset cannot be generated.
+    #[error("generating the dataset in {root}: {source}")]
+    Synth {
+        /// The dataset folder.
+        root: PathBuf,
+        /// The generator's error.
+        #[source]
+        source: ba2det_data::synth::SynthError,
+    },
+    /// A picture cannot be drawn.
+    #[error("drawing the overlay of {path}: {reason}")]
+    Picture {
+        /// The frame the picture is drawn on.
+        path: PathBuf,
+        /// What failed.
+        reason: String,
+    },
+    /// A value cannot be serialised for a fingerprint of a stage's inputs.
+    #[error("fingerprinting {what}: {source}")]
+    Fingerprint {
+        /// The value's type.
+        what: &'static str,
+        /// The serialiser's error.
+        #[source]
+        source: serde_json::Error,
+    },
+}
+
+impl TrainError {
+    /// A [`TrainError::Io`] for `path`.
+    pub fn io(action: &'static str, path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io {
+            action,
+            path: path.into(),
+            source,
+        }
+    }
 }

@@ -11,8 +11,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use ba2det_train::demo::DemoRunConfig;
 use ba2det_train::stages::{run_gba, run_lba, run_retrain};
-use ba2det_train::{Ba2detConfig, Stage, StageOptions, TrainOptions, TrainingConfig, train_supervised};
+use ba2det_train::{Stage, StageOptions, TrainOptions, TrainingConfig, train_supervised};
 use clap::Parser;
 
 /// Train a ba2det model.
@@ -23,7 +24,8 @@ struct Cli {
     #[arg(long, value_enum, default_value_t = Stage::Supervised)]
     stage: Stage,
     /// Config (TOML; missing fields take their defaults): a detector training config for `supervised`, a
-    /// whole-run config (`configs/ba2det_*.toml`) for the other stages.
+    /// whole-run config (`configs/ba2det_*.toml`, whose `[demo]` section is checked too, or a run folder's
+    /// `RUN/config.toml`) for the other stages.
     #[arg(long)]
     config: PathBuf,
     /// Dataset root in the KITTI tracking layout.
@@ -65,7 +67,8 @@ fn main() -> anyhow::Result<()> {
     if cli.stage == Stage::Supervised {
         return supervised(&cli);
     }
-    let mut config = Ba2detConfig::from_toml_file(&cli.config)?;
+    let mut file = DemoRunConfig::from_toml_file(&cli.config)?;
+    let config = &mut file.stages;
     if let Some(f) = cli.gt_fraction {
         config.gt_fraction = f;
     }
@@ -75,9 +78,9 @@ fn main() -> anyhow::Result<()> {
     if cli.max_steps.is_some() {
         config.detector.max_steps = cli.max_steps;
     }
-    config
-        .validate()
+    file.validate()
         .map_err(|reason| anyhow::anyhow!("config {}: {reason}", cli.config.display()))?;
+    let config = &file.stages;
     let options = StageOptions {
         fresh: cli.fresh,
         skip_bad: cli.skip_bad,
@@ -86,17 +89,17 @@ fn main() -> anyhow::Result<()> {
     let device = ba2det_train::default_device();
     let (run, data) = (&cli.run, &cli.data);
     if matches!(cli.stage, Stage::Gba | Stage::All) {
-        let summary = run_gba(run, data, &config, &device, &options)
+        let summary = run_gba(run, data, config, &device, &options)
             .with_context(|| format!("stage gba into {}", run.display()))?;
         println!("{summary}");
     }
     if matches!(cli.stage, Stage::Lba | Stage::All) {
-        let summary = run_lba(run, data, &config, &device, &options)
+        let summary = run_lba(run, data, config, &device, &options)
             .with_context(|| format!("stage lba into {}", run.display()))?;
         println!("{summary}");
     }
     if matches!(cli.stage, Stage::Retrain | Stage::All) {
-        let summary = run_retrain(run, data, &config, &device, &options)
+        let summary = run_retrain(run, data, config, &device, &options)
             .with_context(|| format!("stage retrain into {}", run.display()))?;
         println!("{summary}");
     }

@@ -7,8 +7,8 @@ use ba2det_data::kitti::{KittiObject, Sequence, TrackedObject};
 use ba2det_geom::WorldFromCamera;
 use ba2det_model::DecodeConfig;
 use ba2det_pipeline::lba::{LbaConfig, RefinedSequence, refine_sequence};
+use ba2det_pipeline::progress;
 use image::RgbImage;
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::TrainError;
@@ -28,15 +28,7 @@ pub fn detect_sequence(
     batch: usize,
     progress: bool,
 ) -> Result<Vec<Vec<KittiObject>>, TrainError> {
-    let bar = if progress {
-        ProgressBar::new(sequence.frames.len() as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} frames {per_sec} {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = progress::bar(progress, sequence.frames.len() as u64, "", "frames", true);
     bar.set_message(format!("detecting in {}", sequence.name));
     let mut out = Vec::with_capacity(sequence.frames.len());
     for chunk in sequence.frames.chunks(batch.max(1)) {
@@ -60,7 +52,7 @@ pub fn detect_sequence(
 /// the refinement's full result.
 ///
 /// # Errors
-/// [`TrainError::Output`] naming the sequence when the lists' lengths disagree, an image does not decode (local
+/// [`TrainError::Refine`] naming the sequence when the lists' lengths disagree, an image does not decode (local
 /// BA reads them) or the tracker refuses its config or a detection.
 pub fn track_sequence(
     sequence: &Sequence,
@@ -75,8 +67,13 @@ pub fn track_sequence(
         // No track is long enough to refine: tracking only, no image is read.
         config.min_track_frames = usize::MAX;
     }
-    let refined = refine_sequence(sequence, world_from_camera, detections, &config, progress)
-        .map_err(|e| TrainError::Output(format!("tracking sequence {}: {e}", sequence.name)))?;
+    let refined =
+        refine_sequence(sequence, world_from_camera, detections, &config, progress).map_err(|source| {
+            TrainError::Refine {
+                sequence: sequence.name.clone(),
+                source,
+            }
+        })?;
     let mut lines: Vec<TrackedObject> = refined
         .tracks
         .iter()

@@ -30,7 +30,6 @@ use ba2det_model::{LOSS_NAMES, save_checkpoint};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -109,10 +108,6 @@ const TRAIN_LOG: &str = "train_log.csv";
 const VALIDATION_LOG: &str = "validation.csv";
 const VALIDATION_HEADER: &str = "epoch,let_ap,ap3d_05,frames,gt_objects,predictions";
 
-fn output_error(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Output(e.to_string())
-}
-
 /// A stable per-item seed for the augmentation of item `index` in `epoch`.
 fn item_seed(seed: u64, epoch: usize, index: usize) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((epoch as u64) << 32) ^ index as u64
@@ -155,15 +150,18 @@ pub fn train_detector(
         path: run.join(RUN_CONFIG_FILE),
         reason,
     })?;
-    std::fs::create_dir_all(run).map_err(|e| output_error(format!("{}: {e}", run.display())))?;
+    std::fs::create_dir_all(run).map_err(|e| TrainError::io("creating", run, e))?;
     // The summary marks a finished run; this invocation's config replaces the old one before any step.
     let summary_path = run.join(SUMMARY_FILE);
     if summary_path.is_file() {
-        std::fs::remove_file(&summary_path)
-            .map_err(|e| output_error(format!("{}: {e}", summary_path.display())))?;
+        std::fs::remove_file(&summary_path).map_err(|e| TrainError::io("removing", &summary_path, e))?;
     }
-    let toml = config.to_toml().map_err(output_error)?;
-    write_atomic(&run.join(RUN_CONFIG_FILE), toml.as_bytes()).map_err(output_error)?;
+    let config_path = run.join(RUN_CONFIG_FILE);
+    let toml = config.to_toml().map_err(|reason| TrainError::Config {
+        path: config_path.clone(),
+        reason,
+    })?;
+    write_atomic(&config_path, toml.as_bytes())?;
 
     let dataset = TrackingDataset::open(data_root)?;
     let (train_names, val_names) = split_sequences(
@@ -255,17 +253,7 @@ pub fn train_detector(
         (Vec::new(), Vec::new())
     };
     let mut validation = Vec::new();
-    let bar = if options.progress {
-        ProgressBar::new(total_steps as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta} {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = ba2det_pipeline::progress::bar(options.progress, total_steps as u64, "", "steps", true);
     bar.set_position(step as u64);
     let steps_at_start = step;
     let items = train.items();

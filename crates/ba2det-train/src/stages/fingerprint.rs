@@ -25,10 +25,6 @@ pub(crate) const FINGERPRINT_FILE: &str = "inputs.fingerprint";
 const FNV_OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 
-fn io_error(path: &Path, e: std::io::Error) -> TrainError {
-    TrainError::Output(format!("fingerprinting {}: {e}", path.display()))
-}
-
 /// A 64-bit FNV-1a hash over a sequence of parts (byte strings, serialised values, files).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct Fingerprint {
@@ -65,17 +61,19 @@ impl Fingerprint {
     /// Adds a value as its JSON (field order is declaration order, maps must be ordered: `BTreeMap`).
     ///
     /// # Errors
-    /// [`TrainError::Output`] when the value cannot be serialised.
+    /// [`TrainError::Fingerprint`] naming the value's type when it cannot be serialised.
     pub(crate) fn json<T: Serialize>(&mut self, value: &T) -> Result<&mut Self, TrainError> {
-        let text = serde_json::to_vec(value)
-            .map_err(|e| TrainError::Output(format!("fingerprinting a config: {e}")))?;
+        let text = serde_json::to_vec(value).map_err(|source| TrainError::Fingerprint {
+            what: std::any::type_name::<T>(),
+            source,
+        })?;
         Ok(self.bytes(&text))
     }
 
     /// Adds the bytes of a file; a missing file adds a marker of its absence (distinct from an empty file).
     ///
     /// # Errors
-    /// [`TrainError::Output`] naming the file when it exists but cannot be read.
+    /// [`TrainError::Io`] naming the file when it exists but cannot be read.
     pub(crate) fn file(&mut self, path: &Path) -> Result<&mut Self, TrainError> {
         let mut file = match std::fs::File::open(path) {
             Ok(f) => f,
@@ -83,12 +81,14 @@ impl Fingerprint {
                 self.end_part(b'-', 0);
                 return Ok(self);
             }
-            Err(e) => return Err(io_error(path, e)),
+            Err(e) => return Err(TrainError::io("fingerprinting", path, e)),
         };
         let mut buffer = vec![0u8; 1 << 16];
         let mut len = 0u64;
         loop {
-            let n = file.read(&mut buffer).map_err(|e| io_error(path, e))?;
+            let n = file
+                .read(&mut buffer)
+                .map_err(|e| TrainError::io("fingerprinting", path, e))?;
             if n == 0 {
                 break;
             }
@@ -122,12 +122,12 @@ pub(crate) fn record(path: &Path, fingerprint: &str) -> Result<(), TrainError> {
 /// old fingerprint with new contents).
 ///
 /// # Errors
-/// [`TrainError::Output`] naming the file when it exists but cannot be removed.
+/// [`TrainError::Io`] naming the file when it exists but cannot be removed.
 pub(crate) fn forget(path: &Path) -> Result<(), TrainError> {
     match std::fs::remove_file(path) {
         Ok(()) => Ok(()),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
-        Err(e) => Err(io_error(path, e)),
+        Err(e) => Err(TrainError::io("removing", path, e)),
     }
 }
 

@@ -4,27 +4,37 @@
 //!
 //! Every stage reads the one [`Ba2detConfig`] and writes under the run folder laid out by [`RunLayout`], so a
 //! killed run resumes from the artefacts already there.
+//!
+//! What the stages share lives beside them, each in one file: the split of the videos ([`split`]), reading and
+//! writing one sequence of a label set (`labels.rs`), the ego poses ([`poses`]) and the fingerprints that
+//! decide whether a finished artefact is reused (`fingerprint.rs`).
 
 pub(crate) mod fingerprint;
 pub mod gba;
+pub(crate) mod labels;
 pub mod lba;
+pub mod poses;
 pub mod retrain;
+pub mod split;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use ba2det_geom::sfm::SfmConfig;
 use ba2det_pipeline::pseudo::PseudoConfig;
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::split_sequences;
 use crate::{TrainError, TrainingConfig};
 
 pub use ba2det_pipeline::RunLayout;
 pub use gba::{GbaConfig, GbaSummary, run_gba};
 pub use lba::{LbaStageConfig, LbaSummary, run_lba};
+pub use poses::ego_poses;
 pub use retrain::{RetrainConfig, RetrainSummary, run_retrain};
+pub use split::gt_sequences;
 
-/// The configuration of a whole BA²-Det run (`configs/ba2det_*.toml`): one section per stage.
+/// The configuration of a whole BA²-Det run: one section per stage. The files `configs/ba2det_*.toml` hold it
+/// beside a `[demo]` section and are read as a [`crate::demo::DemoRunConfig`]; the resolved config a stage
+/// writes into its run folder (`RUN/config.toml`) is this type alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Ba2detConfig {
@@ -45,13 +55,11 @@ pub struct Ba2detConfig {
     pub lba: LbaStageConfig,
     /// Self-retraining rounds.
     pub retrain: RetrainConfig,
-    /// What `ba2det-cli demo` generates and compares (the synthetic dataset, held-out sequences, GT
-    /// fractions); ignored by the stages.
-    pub demo: crate::demo::DemoConfig,
 }
 
 impl Ba2detConfig {
-    /// Reads a TOML config; missing fields take their defaults.
+    /// Reads a TOML config of the stages alone (e.g. `RUN/config.toml`; a file with a `[demo]` section is a
+    /// [`crate::demo::DemoRunConfig`]); missing fields take their defaults.
     ///
     /// # Errors
     /// [`TrainError::Config`] naming the file for unreadable or malformed TOML or an invalid value.
@@ -134,61 +142,9 @@ pub struct StageOptions {
     pub progress: bool,
 }
 
-/// The sequences whose 3D ground truth is used at `gt_fraction`: the first `ceil(F · N)` of `train` in name
-/// order.
-pub fn gt_sequences(train: &[String], gt_fraction: f64) -> Vec<String> {
-    let mut names = train.to_vec();
-    names.sort();
-    let count = ((gt_fraction.clamp(0.0, 1.0) * names.len() as f64) - 1e-9)
-        .ceil()
-        .max(0.0) as usize;
-    names.truncate(count);
-    names
-}
-
-/// The training sequences of a stage and the detector training config with that split written out.
-///
-/// `available` are the dataset's sequence names; `detector.data` picks the training and validation sequences
-/// as [`split_sequences`] says. The returned config names both lists explicitly: naming only the training
-/// sequences would leave its validation split empty. The `lba` and `retrain` stages both train on this split,
-/// so the sequences they pseudo-label are exactly those their detectors train on.
-///
-/// # Errors
-/// [`TrainError::Selection`] when a named sequence does not exist or the training split is empty.
-pub(crate) fn detector_split(
-    available: &[String],
-    detector: &TrainingConfig,
-) -> Result<(Vec<String>, TrainingConfig), TrainError> {
-    let (train_names, val_names) = split_sequences(
-        available,
-        &detector.data.train_sequences,
-        &detector.data.val_sequences,
-    )?;
-    let mut config = detector.clone();
-    config.data.train_sequences = train_names.clone();
-    config.data.val_sequences = val_names;
-    Ok((train_names, config))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn names(v: &[&str]) -> Vec<String> {
-        v.iter().map(|s| s.to_string()).collect()
-    }
-
-    #[test]
-    fn the_gt_fraction_picks_the_first_sequences_rounding_up() {
-        let train = names(&["0003", "0001", "0002", "0000"]);
-        assert!(gt_sequences(&train, 0.0).is_empty());
-        assert_eq!(gt_sequences(&train, 0.1), names(&["0000"]));
-        assert_eq!(gt_sequences(&train, 0.5), names(&["0000", "0001"]));
-        assert_eq!(
-            gt_sequences(&train, 1.0),
-            names(&["0000", "0001", "0002", "0003"])
-        );
-    }
 
     #[test]
     fn an_invalid_gba_learner_is_refused_before_any_network_is_built() {
@@ -228,18 +184,5 @@ mod tests {
         };
         let err = config.validate().unwrap_err();
         assert!(err.contains("1.5"), "{err}");
-    }
-
-    #[test]
-    fn the_detector_split_names_both_the_training_and_the_validation_sequences() {
-        let available = names(&["0000", "0001", "0002"]);
-        let (train, config) = detector_split(&available, &TrainingConfig::default()).unwrap();
-        assert_eq!(train, names(&["0000", "0001"]));
-        assert_eq!(config.data.train_sequences, train);
-        assert_eq!(config.data.val_sequences, names(&["0002"]));
-        let mut unknown = TrainingConfig::default();
-        unknown.data.val_sequences = names(&["0009"]);
-        let err = detector_split(&available, &unknown).unwrap_err().to_string();
-        assert!(err.contains("0009"), "{err}");
     }
 }

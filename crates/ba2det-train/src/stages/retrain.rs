@@ -25,14 +25,16 @@ use std::time::Instant;
 
 use ba2det_data::io::{read_json, write_json_atomic};
 use ba2det_data::kitti::{Sequence, TrackedObject, TrackingDataset};
-use ba2det_geom::{Reconstruction, WorldFromCamera};
+use ba2det_geom::WorldFromCamera;
 use ba2det_model::DecodeConfig;
-use ba2det_pipeline::labels::{has_label_set, read_label_set, write_label_set};
 use ba2det_pipeline::lba::{LbaConfig, MergePolicy, merge_labels, refine_sequence};
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
-use super::{Ba2detConfig, RunLayout, StageOptions, detector_split, gt_sequences};
+use super::labels::{labels_done, read_labels, write_labels};
+use super::poses::ego_poses;
+use super::split::{detector_split, gt_sequences};
+use super::{Ba2detConfig, RunLayout, StageOptions};
 use crate::relabel::detect_sequence;
 use crate::training::{FINAL_MODEL_DIR, LabelSource, SUMMARY_FILE, TrainOptions, train_detector};
 use crate::{Predictor, TrainError, TrainSummary, ValidationMetrics};
@@ -186,10 +188,6 @@ impl std::fmt::Display for RetrainSummary {
     }
 }
 
-fn output_error(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Output(e.to_string())
-}
-
 /// The detector that relabels round `round`: round `round − 1`'s, or the `lba` stage's for round 1.
 pub fn previous_detector(layout: &RunLayout, round: usize) -> PathBuf {
     if round <= 1 {
@@ -206,44 +204,6 @@ pub fn previous_labels(layout: &RunLayout, round: usize) -> PathBuf {
     } else {
         layout.round_labels(round - 1)
     }
-}
-
-/// The ego poses of every frame of `sequence` (`poses[i]` for `sequence.frames[i]`): from the run's
-/// reconstruction when there is one (frames it did not register take the nearest registered frame's pose),
-/// else the dataset's poses.
-///
-/// # Errors
-/// [`TrainError::Output`] when the reconstruction cannot be read or no poses are known.
-pub fn ego_poses(layout: &RunLayout, sequence: &Sequence) -> Result<Vec<WorldFromCamera>, TrainError> {
-    let recon_path = layout.reconstruction_file(&sequence.name);
-    if recon_path.is_file() {
-        let recon: Reconstruction = read_json(&recon_path)?;
-        let registered: Vec<(usize, WorldFromCamera)> = (0..sequence.frames.len())
-            .filter_map(|i| recon.camera_from_world(i).map(|p| (i, p.inverse())))
-            .collect();
-        if !registered.is_empty() {
-            return Ok((0..sequence.frames.len())
-                .map(|i| {
-                    registered
-                        .iter()
-                        .min_by_key(|(j, _)| j.abs_diff(i))
-                        .map_or(registered[0].1, |(_, p)| *p)
-                })
-                .collect());
-        }
-    }
-    sequence
-        .frames
-        .iter()
-        .map(|f| sequence.pose(f.index).copied())
-        .collect::<Option<Vec<_>>>()
-        .ok_or_else(|| {
-            output_error(format!(
-                "sequence {}: no reconstruction at {} and no poses in the dataset",
-                sequence.name,
-                recon_path.display()
-            ))
-        })
 }
 
 /// Relabels one video: detect → refine (tracking, local BA, depth cap, 2D gating) → merge into `base`.
@@ -263,8 +223,12 @@ fn relabel_sequence(
     refine: &LbaConfig,
     progress: bool,
 ) -> Result<Relabelled, TrainError> {
-    let refined = refine_sequence(sequence, poses, detections, refine, progress)
-        .map_err(|e| output_error(format!("refining sequence {}: {e}", sequence.name)))?;
+    let refined = refine_sequence(sequence, poses, detections, refine, progress).map_err(|source| {
+        TrainError::Refine {
+            sequence: sequence.name.clone(),
+            source,
+        }
+    })?;
     let (labels, modulo_pi) = merge_labels(&base.0, &base.1, &refined, MergePolicy::Replace);
     Ok(Relabelled {
         labels,
@@ -275,40 +239,20 @@ fn relabel_sequence(
     })
 }
 
-fn write_labels(
-    dir: &Path,
-    name: &str,
-    labels: &[TrackedObject],
-    modulo_pi: &BTreeSet<i64>,
-) -> Result<(), TrainError> {
-    write_label_set(dir, name, labels, modulo_pi)
-        .map_err(|e| output_error(format!("writing labels of {name} into {}: {e}", dir.display())))
-}
-
-fn read_labels(dir: &Path, name: &str) -> Result<(Vec<TrackedObject>, BTreeSet<i64>), TrainError> {
-    read_label_set(dir, name)
-        .map(|(labels, heading)| (labels, heading.modulo_pi_tracks))
-        .map_err(|e| output_error(format!("label set {} sequence {name}: {e}", dir.display())))
-}
-
-/// Whether a sequence's labels are complete in `dir` (the heading file is written after the label file).
-fn labels_done(dir: &Path, name: &str) -> bool {
-    has_label_set(dir, name) && ba2det_pipeline::labels::heading_file(dir, name).is_file()
-}
-
 /// Copies a finished detector run folder (its final checkpoint, summary, logs and curves; not the per-epoch
 /// checkpoints) from `from` to `to`.
 fn copy_detector(from: &Path, to: &Path) -> Result<(), TrainError> {
-    let io = |p: &Path, e: std::io::Error| output_error(format!("copying {}: {e}", p.display()));
     for dir in [to.to_path_buf(), to.join(FINAL_MODEL_DIR)] {
-        std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
+        std::fs::create_dir_all(&dir).map_err(|e| TrainError::io("creating", &dir, e))?;
     }
     let mut files: Vec<PathBuf> = ["config.toml", "train_log.csv", "validation.csv", "curves.png"]
         .iter()
         .map(PathBuf::from)
         .collect();
-    for entry in std::fs::read_dir(from.join(FINAL_MODEL_DIR)).map_err(|e| io(from, e))? {
-        let name = entry.map_err(|e| io(from, e))?.file_name();
+    let model_dir = from.join(FINAL_MODEL_DIR);
+    let list = |e| TrainError::io("listing", &model_dir, e);
+    for entry in std::fs::read_dir(&model_dir).map_err(list)? {
+        let name = entry.map_err(list)?.file_name();
         files.push(Path::new(FINAL_MODEL_DIR).join(name));
     }
     // The summary goes last: its presence marks a finished detector.
@@ -316,7 +260,7 @@ fn copy_detector(from: &Path, to: &Path) -> Result<(), TrainError> {
     for file in files {
         let source = from.join(&file);
         if source.is_file() {
-            std::fs::copy(&source, to.join(&file)).map_err(|e| io(&source, e))?;
+            std::fs::copy(&source, to.join(&file)).map_err(|e| TrainError::io("copying", &source, e))?;
         }
     }
     Ok(())
@@ -365,8 +309,7 @@ pub fn run_retrain(
         let labels_dir = layout.round_labels(round);
         let unfiltered_dir = round_dir.join(UNFILTERED_LABELS_DIR);
         if options.fresh && round_dir.exists() {
-            std::fs::remove_dir_all(&round_dir)
-                .map_err(|e| output_error(format!("{}: {e}", round_dir.display())))?;
+            std::fs::remove_dir_all(&round_dir).map_err(|e| TrainError::io("removing", &round_dir, e))?;
         }
 
         let relabel_start = Instant::now();

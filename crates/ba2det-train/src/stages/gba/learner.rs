@@ -10,7 +10,6 @@ use ba2det_model::{
 };
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -165,15 +164,7 @@ pub fn train_learner(
     if let Some(max) = config.max_steps {
         total_steps = total_steps.min(max);
     }
-    let bar = if progress {
-        ProgressBar::new(total_steps as u64)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template("gba learner {elapsed_precise} [{bar:30}] {pos}/{len} steps {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = ba2det_pipeline::progress::bar(progress, total_steps as u64, "gba learner", "steps", false);
     let mut step = 0usize;
     let mut epoch = 0usize;
     let mut first_epoch_loss = [0.0; 5];

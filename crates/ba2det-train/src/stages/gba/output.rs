@@ -18,8 +18,8 @@ use ba2det_pipeline::pseudo::{
 };
 use serde::{Deserialize, Serialize};
 
+use super::LabelledSequence;
 use super::learner::LearnedBox;
-use super::{LabelledSequence, pipeline_error};
 use crate::TrainError;
 use crate::stages::RunLayout;
 
@@ -155,7 +155,7 @@ fn simple_provenance(
 /// Writes `labels` unchanged (headings known) into both label sets; their 3D objects count as ground truth.
 ///
 /// # Errors
-/// [`TrainError::Dataset`] naming the file that could not be written.
+/// [`TrainError::Dataset`] / [`TrainError::Pipeline`] naming the file that could not be written.
 pub fn write_ground_truth_set(
     layout: &RunLayout,
     sequence: &str,
@@ -168,7 +168,7 @@ pub fn write_ground_truth_set(
         ..ProvenanceCounts::default()
     };
     for dir in [layout.boxfit_labels(), layout.gba_labels()] {
-        write_label_set(&dir, sequence, labels, &BTreeSet::new()).map_err(pipeline_error)?;
+        write_label_set(&dir, sequence, labels, &BTreeSet::new())?;
         write_json_atomic(
             &provenance_path(&dir, sequence),
             &simple_provenance(sequence, labels, counts),
@@ -180,7 +180,7 @@ pub fn write_ground_truth_set(
 /// Writes the 2D boxes of a sequence without a reconstruction into both label sets.
 ///
 /// # Errors
-/// [`TrainError::Dataset`] naming the file that could not be written.
+/// [`TrainError::Dataset`] / [`TrainError::Pipeline`] naming the file that could not be written.
 pub fn write_two_d_set(
     layout: &RunLayout,
     sequence: &str,
@@ -206,7 +206,7 @@ pub fn write_two_d_set(
         ..ProvenanceCounts::default()
     };
     for dir in [layout.boxfit_labels(), layout.gba_labels()] {
-        write_label_set(&dir, sequence, &labels, &BTreeSet::new()).map_err(pipeline_error)?;
+        write_label_set(&dir, sequence, &labels, &BTreeSet::new())?;
         write_json_atomic(
             &provenance_path(&dir, sequence),
             &simple_provenance(sequence, &labels, counts),
@@ -218,7 +218,7 @@ pub fn write_two_d_set(
 /// Writes the box-fit labels, provenance and picture of one sequence into `RUN/pseudo-boxfit`.
 ///
 /// # Errors
-/// [`TrainError::Dataset`] / [`TrainError::Output`] naming the file that could not be written.
+/// [`TrainError::Dataset`] / [`TrainError::Pipeline`] naming the file that could not be written.
 pub fn write_boxfit_set(
     layout: &RunLayout,
     reconstruction: &ba2det_geom::Reconstruction,
@@ -227,8 +227,8 @@ pub fn write_boxfit_set(
     modulo_pi: &BTreeSet<i64>,
 ) -> Result<(), TrainError> {
     let dir = layout.boxfit_labels();
-    write_pseudo_labels(&dir, reconstruction, result, Some(frames)).map_err(pipeline_error)?;
-    write_label_set(&dir, &result.provenance.sequence, &result.labels, modulo_pi).map_err(pipeline_error)?;
+    write_pseudo_labels(&dir, reconstruction, result, Some(frames))?;
+    write_label_set(&dir, &result.provenance.sequence, &result.labels, modulo_pi)?;
     Ok(())
 }
 
@@ -308,7 +308,7 @@ pub fn with_learned_boxes(
 /// confident G_θ boxes of `learned` (indexed like the clustering's objects) in place.
 ///
 /// # Errors
-/// [`TrainError::Dataset`] / [`TrainError::Output`] naming the file that could not be written.
+/// [`TrainError::Dataset`] / [`TrainError::Pipeline`] naming the file that could not be written.
 pub fn write_final_set(
     layout: &RunLayout,
     sequence: &LabelledSequence,
@@ -317,9 +317,8 @@ pub fn write_final_set(
 ) -> Result<ProvenanceCounts, TrainError> {
     let (result, records, modulo_pi) = with_learned_boxes(sequence, learned, write_incomplete);
     let dir = layout.gba_labels();
-    write_pseudo_labels(&dir, &sequence.reconstruction, &result, Some(&sequence.frames))
-        .map_err(pipeline_error)?;
-    write_label_set(&dir, &sequence.name, &result.labels, &modulo_pi).map_err(pipeline_error)?;
+    write_pseudo_labels(&dir, &sequence.reconstruction, &result, Some(&sequence.frames))?;
+    write_label_set(&dir, &sequence.name, &result.labels, &modulo_pi)?;
     let counts = ProvenanceCounts::of(&result.provenance.objects);
     write_json_atomic(
         &provenance_path(&dir, &sequence.name),
@@ -335,7 +334,7 @@ pub fn write_final_set(
 /// Label lines with 3D fields in `RUN/pseudo-boxfit` and `RUN/pseudo` over `sequences`.
 ///
 /// # Errors
-/// [`TrainError::Dataset`] naming a label file that cannot be read.
+/// [`TrainError::Pipeline`] naming a label file that cannot be read.
 pub fn count_3d_lines(layout: &RunLayout, sequences: &[String]) -> Result<(usize, usize), TrainError> {
     let mut out = (0, 0);
     for s in sequences {
@@ -344,7 +343,7 @@ pub fn count_3d_lines(layout: &RunLayout, sequences: &[String]) -> Result<(usize
             (layout.gba_labels(), &mut out.1),
         ] {
             if ba2det_pipeline::labels::has_label_set(&dir, s) {
-                let (labels, _) = read_label_set(&dir, s).map_err(pipeline_error)?;
+                let (labels, _) = read_label_set(&dir, s)?;
                 *n += labels.iter().filter(|l| l.object.has_3d()).count();
             }
         }

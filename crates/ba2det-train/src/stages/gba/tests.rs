@@ -7,6 +7,9 @@ use ba2det_geom::iou::bev_iou;
 use ba2det_pipeline::pseudo::PseudoConfig;
 
 use super::*;
+use crate::stages::gba::completion::choose_box;
+use crate::stages::gba::learner::{LearnedBox, train_learner};
+use ba2det_pipeline::pseudo::Provenance;
 
 /// A synthetic reconstruction (ground truth known) pseudo-labelled by the stage's clustering.
 pub(crate) fn synthetic_sequence(seed: u64, pseudo: &PseudoConfig) -> (SyntheticScene, LabelledSequence) {
@@ -200,9 +203,7 @@ fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resu
         "fallback labels differ from box fit"
     );
     if summary.skipped.is_empty() {
-        assert!(
-            layout.reconstruction_file("0000").is_file()
-        );
+        assert!(layout.reconstruction_file("0000").is_file());
     }
     let again = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
     assert_eq!(again.cached_reconstructions, vec!["0000".to_string()]);

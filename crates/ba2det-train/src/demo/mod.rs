@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! OUT/data/                      the synthetic dataset (KITTI tracking layout; reused when synth.json matches)
-//! OUT/config.toml                the resolved Ba2detConfig (training / held-out split filled in)
+//! OUT/config.toml                the resolved DemoRunConfig (training / held-out split filled in)
 //! OUT/gt-000/, gt-010/, gt-100/  one run folder per GT fraction (RunLayout); the reconstructions of the first
 //!                                run are copied into the later ones (they do not depend on the fraction)
 //! OUT/overlay-gt-NNN.png         a held-out frame: GT 2D boxes (green), the run's final detector (magenta), BEV
@@ -14,6 +14,10 @@
 //! A stage that fails (or is not built) is reported as missing with its error, and the stages after it in the
 //! same run are skipped; nothing is filled in for it. A killed demo resumes: the dataset is reused when its
 //! config matches, and every stage reuses the artefacts already in its run folder.
+//!
+//! The demo's own config and the file type of `configs/ba2det_*.toml` are in [`config`].
+
+pub mod config;
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -21,9 +25,8 @@ use std::time::Instant;
 use ba2det_data::io::{read_json, write_atomic, write_json_atomic, write_png_atomic};
 use ba2det_data::kitti::TrackingDataset;
 use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_pipeline::progress;
 use burn::prelude::Device;
-use indicatif::{ProgressBar, ProgressStyle};
-use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
 use crate::report::{
@@ -31,113 +34,27 @@ use crate::report::{
     overlay_picture, read_ground_truth,
 };
 use crate::stages::retrain::UNFILTERED_LABELS_DIR;
-use crate::stages::{Ba2detConfig, RunLayout, StageOptions, gt_sequences, run_gba, run_lba, run_retrain};
+use crate::stages::{RunLayout, StageOptions, gt_sequences, run_gba, run_lba, run_retrain};
 use crate::training::FINAL_MODEL_DIR;
 
-/// What the demo generates and compares (the `[demo]` section of `configs/ba2det_*.toml`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DemoConfig {
-    /// The synthetic dataset: `synth.sequences` ordinary sequences, the last `held_out_sequences` of them held
-    /// out.
-    pub synth: SynthConfig,
-    /// Sequences held out for evaluating the detectors (never pseudo-labelled, never trained on).
-    pub held_out_sequences: usize,
-    /// Fractions of the training videos with 3D ground truth, one run each.
-    pub gt_fractions: Vec<f64>,
-    /// Cars within this distance are scored, metres.
-    pub max_distance: f64,
-    /// The pseudo-label ablation also counts labels up to this distance, metres (where the 74–75 m filter acts).
-    pub far_distance: f64,
-    /// Score every n-th held-out frame.
-    pub eval_frame_step: usize,
-}
-
-impl Default for DemoConfig {
-    /// Eight 40-frame sequences at 0.35 scale (435×131), the last two held out; runs at 0 %, 10 % and 100 % 3D
-    /// GT; cars within 50 m; labels counted to 80 m; every held-out frame.
-    fn default() -> Self {
-        Self {
-            synth: SynthConfig {
-                sequences: 8,
-                frames: 40,
-                scale: 0.35,
-                ..SynthConfig::default()
-            },
-            held_out_sequences: 2,
-            gt_fractions: vec![0.0, 0.1, 1.0],
-            max_distance: 50.0,
-            far_distance: 80.0,
-            eval_frame_step: 1,
-        }
-    }
-}
-
-impl DemoConfig {
-    /// Checks the values.
-    ///
-    /// # Errors
-    /// A message naming the bad field and value.
-    pub fn validate(&self) -> Result<(), String> {
-        self.synth.validate().map_err(|e| e.to_string())?;
-        if self.held_out_sequences == 0 || self.held_out_sequences >= self.synth.total_sequences() {
-            return Err(format!(
-                "demo.held_out_sequences must be in 1..{} (synth.sequences), got {}",
-                self.synth.total_sequences(),
-                self.held_out_sequences
-            ));
-        }
-        if self.gt_fractions.is_empty() || self.gt_fractions.iter().any(|f| !(0.0..=1.0).contains(f)) {
-            return Err(format!(
-                "demo.gt_fractions must be a non-empty list of values in [0, 1], got {:?}",
-                self.gt_fractions
-            ));
-        }
-        if self.eval_frame_step == 0 || !(self.max_distance > 0.0 && self.far_distance >= self.max_distance) {
-            return Err(format!(
-                "demo.eval_frame_step must be positive and 0 < max_distance <= far_distance, got {}, {}, {}",
-                self.eval_frame_step, self.max_distance, self.far_distance
-            ));
-        }
-        Ok(())
-    }
-}
+pub use self::config::{DemoConfig, DemoRunConfig};
 
 /// The run folder name of a GT fraction: `gt-000`, `gt-010`, `gt-100`.
 pub fn run_name(gt_fraction: f64) -> String {
     format!("gt-{:03}", (100.0 * gt_fraction).round() as i64)
 }
 
-fn output_error(e: impl std::fmt::Display) -> TrainError {
-    TrainError::Output(e.to_string())
-}
-
-fn bar(options: &StageOptions, len: u64, what: &str) -> ProgressBar {
-    let bar = if options.progress {
-        ProgressBar::new(len)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{elapsed_precise}} {what} [{{bar:30}}] {{pos}}/{{len}} {{msg}}"
-        ))
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    bar
-}
-
 /// Copies the folder `from` into `to` (files that exist in `to` are kept).
 fn copy_tree(from: &Path, to: &Path) -> Result<(), TrainError> {
-    let io = |p: &Path, e: std::io::Error| output_error(format!("copying {}: {e}", p.display()));
-    std::fs::create_dir_all(to).map_err(|e| io(to, e))?;
-    for entry in std::fs::read_dir(from).map_err(|e| io(from, e))? {
-        let path = entry.map_err(|e| io(from, e))?.path();
+    std::fs::create_dir_all(to).map_err(|e| TrainError::io("creating", to, e))?;
+    let list = |e| TrainError::io("listing", from, e);
+    for entry in std::fs::read_dir(from).map_err(list)? {
+        let path = entry.map_err(list)?.path();
         let target = to.join(path.file_name().unwrap_or_default());
         if path.is_dir() {
             copy_tree(&path, &target)?;
         } else if !target.exists() {
-            std::fs::copy(&path, &target).map_err(|e| io(&path, e))?;
+            std::fs::copy(&path, &target).map_err(|e| TrainError::io("copying", &path, e))?;
         }
     }
     Ok(())
@@ -149,13 +66,19 @@ fn prepare_dataset(data: &Path, synth: &SynthConfig, options: &StageOptions) -> 
     if !options.fresh && existing.as_ref() == Some(synth) && data.join("label_02").is_dir() {
         return Ok(false);
     }
-    let progress = bar(
-        options,
+    let progress = progress::bar(
+        options.progress,
         (synth.total_sequences() * synth.frames) as u64,
         "synthetic dataset",
+        "frames",
+        false,
     );
-    generate_dataset(synth, data, &mut |p| progress.set_position(p.frames_done as u64))
-        .map_err(|e| output_error(format!("generating the dataset in {}: {e}", data.display())))?;
+    generate_dataset(synth, data, &mut |p| progress.set_position(p.frames_done as u64)).map_err(
+        |source| TrainError::Synth {
+            root: data.to_path_buf(),
+            source,
+        },
+    )?;
     progress.finish_and_clear();
     Ok(true)
 }
@@ -185,15 +108,15 @@ impl Outcome {
     }
 }
 
-/// Runs the demo into `out` with `config` (its `demo` section says what to generate and compare); `command`
-/// is recorded in the report.
+/// Runs the demo into `out` with `config` (its `demo` section says what to generate and compare, its `stages`
+/// how every run is made); `command` is recorded in the report.
 ///
 /// # Errors
-/// [`TrainError::Config`] for an invalid demo section; dataset, picture and report write errors. Errors of a
-/// stage do not stop the demo: they are reported as missing rows.
+/// [`TrainError::Config`] for an invalid section (every section is checked before any work starts); dataset,
+/// picture and report write errors. Errors of a stage do not stop the demo: they are reported as missing rows.
 pub fn run_demo(
     out: &Path,
-    config: &Ba2detConfig,
+    config: &DemoRunConfig,
     command: &str,
     device: &Device,
     options: &StageOptions,
@@ -204,9 +127,8 @@ pub fn run_demo(
         path: out.join("config.toml"),
         reason,
     };
-    demo.validate().map_err(config_error)?;
     config.validate().map_err(config_error)?;
-    std::fs::create_dir_all(out).map_err(|e| output_error(format!("{}: {e}", out.display())))?;
+    std::fs::create_dir_all(out).map_err(|e| TrainError::io("creating", out, e))?;
     let mut report = DemoReport {
         command: command.to_string(),
         max_distance: demo.max_distance,
@@ -237,11 +159,12 @@ pub fn run_demo(
         (ba2det_data::synth::KITTI_HEIGHT as f64 * s.scale).round()
     );
     report.held_out = held_out.clone();
-    let mut base = config.clone();
-    base.detector.data.train_sequences = train.clone();
-    base.detector.data.val_sequences = held_out.clone();
-    let toml = base.to_toml().map_err(output_error)?;
-    write_atomic(&out.join("config.toml"), toml.as_bytes()).map_err(output_error)?;
+    let mut resolved = config.clone();
+    resolved.stages.detector.data.train_sequences = train.clone();
+    resolved.stages.detector.data.val_sequences = held_out.clone();
+    let toml = resolved.to_toml().map_err(config_error)?;
+    write_atomic(&out.join("config.toml"), toml.as_bytes())?;
+    let base = resolved.stages;
 
     // The runs.
     let mut runs: Vec<(f64, PathBuf, [Outcome; 3])> = Vec::new();
@@ -314,8 +237,14 @@ pub fn run_demo(
     }
 
     // Every detector on the held-out sequences.
-    let rounds = config.retrain.rounds;
-    let progress = bar(options, (runs.len() * (rounds + 1)) as u64, "held-out evaluation");
+    let rounds = config.stages.retrain.rounds;
+    let progress = progress::bar(
+        options.progress,
+        (runs.len() * (rounds + 1)) as u64,
+        "held-out evaluation",
+        "detectors",
+        false,
+    );
     for (fraction, run, outcomes) in &runs {
         let layout = RunLayout::new(run);
         let gt_count = gt_sequences(&train, *fraction).len();
@@ -346,7 +275,7 @@ pub fn run_demo(
                     &data,
                     &held_out,
                     demo.eval_frame_step,
-                    &config.detector.validation.decode,
+                    &config.stages.detector.validation.decode,
                     demo.max_distance,
                     device,
                 ) {
@@ -438,7 +367,7 @@ pub fn run_demo(
                 layout.round_labels(r),
                 &outcomes[2],
             ));
-            if config.retrain.write_unfiltered {
+            if config.stages.retrain.write_unfiltered {
                 sets.push((
                     format!("+ retrain round {r}, no 74–75 m filter"),
                     layout.round_dir(r).join(UNFILTERED_LABELS_DIR),
@@ -489,7 +418,7 @@ pub fn run_demo(
 
     report.total_seconds = start.elapsed().as_secs_f64();
     write_json_atomic(&out.join("metrics.json"), &report)?;
-    write_atomic(&out.join("report.md"), report.to_markdown().as_bytes()).map_err(output_error)?;
+    write_atomic(&out.join("report.md"), report.to_markdown().as_bytes())?;
     Ok(report)
 }
 
@@ -502,21 +431,5 @@ mod tests {
         assert_eq!(run_name(0.0), "gt-000");
         assert_eq!(run_name(0.1), "gt-010");
         assert_eq!(run_name(1.0), "gt-100");
-    }
-
-    #[test]
-    fn the_default_demo_config_is_valid_and_bad_values_are_named() {
-        DemoConfig::default().validate().unwrap();
-        let c = DemoConfig {
-            held_out_sequences: 8,
-            ..DemoConfig::default()
-        };
-        let err = c.validate().unwrap_err();
-        assert!(err.contains("held_out_sequences") && err.contains('8'), "{err}");
-        let c = DemoConfig {
-            gt_fractions: vec![0.0, 1.5],
-            ..DemoConfig::default()
-        };
-        assert!(c.validate().unwrap_err().contains("1.5"));
     }
 }

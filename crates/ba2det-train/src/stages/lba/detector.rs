@@ -1,0 +1,76 @@
+//! The `lba` stage's detector (LBA-Learner): trained on the GBA labels into `RUN/lba/detector`, or reused
+//! when its config and the fingerprint of the labels it trained on are unchanged.
+
+use std::path::Path;
+
+use ba2det_data::io::read_json;
+use ba2det_pipeline::labels::heading_file;
+use burn::prelude::Device;
+
+use crate::stages::fingerprint::{FINGERPRINT_FILE, Fingerprint, record, recorded};
+use crate::stages::{RunLayout, StageOptions};
+use crate::training::{
+    FINAL_MODEL_DIR, LabelSource, RUN_CONFIG_FILE, SUMMARY_FILE, TrainOptions, train_detector,
+};
+use crate::{TrainError, TrainSummary, TrainingConfig};
+
+/// The fingerprint of the detector's training labels: per training sequence in name order, the bytes of its
+/// GBA label file and heading file in `RUN/pseudo`. The config is compared on its own (a changed config may
+/// resume the old checkpoints; changed labels may not).
+///
+/// # Errors
+/// [`TrainError::Io`] naming a file that exists but cannot be read.
+fn detector_inputs(gba_dir: &Path, train_names: &[String]) -> Result<String, TrainError> {
+    let mut names: Vec<&String> = train_names.iter().collect();
+    names.sort_unstable();
+    let mut fingerprint = Fingerprint::new();
+    for name in names {
+        fingerprint
+            .bytes(name.as_bytes())
+            .file(&RunLayout::label_file(gba_dir, name))?
+            .file(&heading_file(gba_dir, name))?;
+    }
+    Ok(fingerprint.hex())
+}
+
+/// Trains (or reuses) the detector on the GBA labels; returns its summary and whether it was reused.
+///
+/// A finished detector is reused when its config is `detector_config` and it was trained on the same labels
+/// (the fingerprint in `RUN/lba/detector/inputs.fingerprint`). Otherwise it trains, resuming the checkpoints
+/// there only when the labels are the same.
+pub(super) fn detector_on_gba_labels(
+    layout: &RunLayout,
+    data: &Path,
+    detector_config: &TrainingConfig,
+    device: &Device,
+    options: &StageOptions,
+) -> Result<(TrainSummary, bool), TrainError> {
+    let dir = layout.lba_detector();
+    let summary_path = dir.join(SUMMARY_FILE);
+    let fingerprint_file = dir.join(FINGERPRINT_FILE);
+    let inputs = detector_inputs(&layout.gba_labels(), &detector_config.data.train_sequences)?;
+    let same_inputs = recorded(&fingerprint_file).as_deref() == Some(inputs.as_str());
+    let finished = !options.fresh
+        && same_inputs
+        && summary_path.is_file()
+        && dir.join(FINAL_MODEL_DIR).is_dir()
+        && TrainingConfig::from_toml_file(&dir.join(RUN_CONFIG_FILE)).is_ok_and(|c| &c == detector_config);
+    if finished {
+        tracing::info!("lba: reusing the finished detector in {}", dir.display());
+        return Ok((read_json(&summary_path)?, true));
+    }
+    // The summary marks a finished detector: removed before the new fingerprint is recorded, so that a killed
+    // run never pairs the old weights with the new labels.
+    if summary_path.is_file() {
+        std::fs::remove_file(&summary_path).map_err(|e| TrainError::io("removing", &summary_path, e))?;
+    }
+    record(&fingerprint_file, &inputs)?;
+    let train_options = TrainOptions {
+        resume: !options.fresh && same_inputs,
+        skip_bad: options.skip_bad,
+        progress: options.progress,
+    };
+    let labels = LabelSource::LabelSet(layout.gba_labels());
+    let summary = train_detector(&dir, data, &labels, detector_config, device, &train_options)?;
+    Ok((summary, false))
+}
