@@ -112,7 +112,7 @@ impl DetectionDataset {
                             action: "reading",
                             dir: labels.to_path_buf(),
                             sequence: name.clone(),
-                            source,
+                            source: Box::new(source),
                         })?;
                     Ok((sequence, lines, heading))
                 });

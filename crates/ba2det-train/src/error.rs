@@ -72,18 +72,18 @@ pub enum TrainError {
         dir: PathBuf,
         /// The sequence.
         sequence: String,
-        /// The label set's error, naming the file.
+        /// The label set's error, naming the file (boxed: it is large and rare).
         #[source]
-        source: ba2det_pipeline::PipelineError,
+        source: Box<ba2det_pipeline::PipelineError>,
     },
     /// Tracking and object-centric local BA of one sequence failed.
     #[error("tracking and refining sequence {sequence}: {source}")]
     Refine {
         /// The sequence.
         sequence: String,
-        /// The refinement's error (an image that does not decode is named).
+        /// The refinement's error (an image that does not decode is named; boxed: it is large and rare).
         #[source]
-        source: ba2det_pipeline::PipelineError,
+        source: Box<ba2det_pipeline::PipelineError>,
     },
     /// A sequence has neither a reconstruction in the run folder nor poses in the dataset.
     #[error("sequence {sequence}: no reconstruction at {reconstruction} and no poses in the dataset")]

@@ -71,7 +71,7 @@ pub fn track_sequence(
         refine_sequence(sequence, world_from_camera, detections, &config, progress).map_err(|source| {
             TrainError::Refine {
                 sequence: sequence.name.clone(),
-                source,
+                source: Box::new(source),
             }
         })?;
     let mut lines: Vec<TrackedObject> = refined

@@ -27,7 +27,7 @@ pub(crate) fn read_labels(dir: &Path, name: &str) -> Result<(Vec<TrackedObject>,
             action: "reading",
             dir: dir.to_path_buf(),
             sequence: name.to_string(),
-            source,
+            source: Box::new(source),
         })
 }
 
@@ -45,6 +45,6 @@ pub(crate) fn write_labels(
         action: "writing",
         dir: dir.to_path_buf(),
         sequence: name.to_string(),
-        source,
+        source: Box::new(source),
     })
 }

@@ -226,7 +226,7 @@ fn relabel_sequence(
     let refined = refine_sequence(sequence, poses, detections, refine, progress).map_err(|source| {
         TrainError::Refine {
             sequence: sequence.name.clone(),
-            source,
+            source: Box::new(source),
         }
     })?;
     let (labels, modulo_pi) = merge_labels(&base.0, &base.1, &refined, MergePolicy::Replace);

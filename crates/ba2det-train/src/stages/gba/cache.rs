@@ -70,7 +70,7 @@ pub(super) fn trained_or_cached_learner(
             let training_file = dir.join(TRAINING_FILE);
             let cached = dir.join(ba2det_model::gba_learner::checkpoint::GBA_CONFIG_FILE);
             let fingerprint_file = dir.join(FINGERPRINT_FILE);
-            let inputs = learner_inputs(&layout, &labelled, config)?;
+            let inputs = learner_inputs(layout, labelled, config)?;
             if !options.fresh
                 && cached.is_file()
                 && recorded(&fingerprint_file).as_deref() == Some(inputs.as_str())
@@ -81,7 +81,7 @@ pub(super) fn trained_or_cached_learner(
                 Some(loaded)
             } else {
                 forget(&fingerprint_file)?;
-                let objects = complete_objects(&labelled, &config.gba.class);
+                let objects = complete_objects(labelled, &config.gba.class);
                 if objects.len() < config.gba.min_complete_objects {
                     tracing::warn!(
                         "only {} complete {} objects (< {}): G_θ not trained, labels are box fit only",

@@ -161,7 +161,7 @@ pub fn run_lba(
             let refined = refine_sequence(&sequence, &poses, &detections, &lba.refine, options.progress)
                 .map_err(|source| TrainError::Refine {
                     sequence: name.clone(),
-                    source,
+                    source: Box::new(source),
                 })?;
             let (labels, modulo_pi) = merge_labels(&base, &base_modulo_pi, &refined, lba.merge);
             metrics.kept_detections = refined.kept_detections;
