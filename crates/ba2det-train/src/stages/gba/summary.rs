@@ -16,14 +16,14 @@ pub enum LearnerStatus {
     Trained,
     /// Loaded from `RUN/gba` (a resumed run whose reconstructions, box fits and config are unchanged).
     Cached,
-    /// [`GbaMode::BoxFitOnly`] (or not run yet).
+    /// [`GbaMode::BoxFitOnly`](super::GbaMode::BoxFitOnly) (or not run yet).
     #[default]
     Disabled,
     /// Too few complete objects: the labels are box-fit only.
     TooFewCompleteObjects {
         /// Complete objects found.
         found: usize,
-        /// [`GbaConfig::min_complete_objects`].
+        /// [`GbaConfig::min_complete_objects`](super::GbaConfig::min_complete_objects).
         needed: usize,
     },
 }
