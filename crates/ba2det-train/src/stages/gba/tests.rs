@@ -7,6 +7,9 @@ use ba2det_geom::iou::bev_iou;
 use ba2det_pipeline::pseudo::PseudoConfig;
 
 use super::*;
+use crate::stages::gba::completion::choose_box;
+use crate::stages::gba::learner::{LearnedBox, train_learner};
+use ba2det_pipeline::pseudo::Provenance;
 
 /// A synthetic reconstruction (ground truth known) pseudo-labelled by the stage's clustering.
 pub(crate) fn synthetic_sequence(seed: u64, pseudo: &PseudoConfig) -> (SyntheticScene, LabelledSequence) {
