@@ -18,11 +18,13 @@
 //! ```
 
 mod bev;
+mod detections;
 mod draw;
 mod layout;
 mod text;
 
 pub use bev::BevCanvas;
+pub use detections::{ShownObject, detect_track_color, objects_bev, objects_overlay};
 pub use draw::{blend_pixel, draw_box2d, draw_box3d, draw_line, draw_polyline, fill_rect};
 pub use layout::{blit, hstack, vstack};
 pub use text::{draw_label, draw_text, text_size};
