@@ -9,6 +9,9 @@ mod eval;
 mod reconstruct;
 mod synth;
 
+use std::path::Path;
+
+use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 /// ba2det: monocular 3D object detection learned from videos with 2D boxes only.
@@ -31,6 +34,12 @@ enum Command {
     Reconstruct(reconstruct::Args),
     /// Run a trained detector on images, folders or KITTI sequences.
     Detect(detect::Args),
+}
+
+/// Reads the TOML file `path` into a `T` (a config; missing fields take their defaults where `T` says so).
+fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
 fn main() -> anyhow::Result<()> {

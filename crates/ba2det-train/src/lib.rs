@@ -7,6 +7,8 @@
 //! relabelling ([`relabel`]) and the one-command demo with its report ([`demo`], [`report`]). The
 //! `ba2det-train` binary selects the backend by feature (`flex` default, `ndarray`, `wgpu`); this library takes
 //! a `Device`.
+//!
+//! [`detect`] runs a trained detector over images, folders or videos (what `ba2det-cli detect` calls).
 
 #![deny(missing_docs)]
 
@@ -15,6 +17,7 @@ pub mod config;
 pub mod curves;
 pub mod dataset;
 pub mod demo;
+pub mod detect;
 mod error;
 pub mod inference;
 pub mod relabel;
