@@ -58,11 +58,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         LayoutArg::Tracking => Layout::Tracking,
         LayoutArg::Object => Layout::Object,
     };
-    let mut cfg = match &args.config {
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {path:?}"))?;
-            toml::from_str::<EvalConfig>(&text).with_context(|| format!("parsing {path:?}"))?
-        }
+    let mut cfg: EvalConfig = match &args.config {
+        Some(path) => crate::read_toml(path)?,
         None => EvalConfig::default(),
     };
     if let Some(name) = &args.class {

@@ -46,14 +46,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     config.validate()?;
     let total = (config.total_sequences() * config.frames) as u64;
-    let bar = indicatif::ProgressBar::new(total);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} synth [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let bar = ba2det_pipeline::progress::bar(true, total, "synth", "frames", true);
     let summary = synth::generate_dataset(&config, &args.out, &mut |p| {
         bar.set_position(p.frames_done as u64)
     })

@@ -56,6 +56,36 @@ pub struct SequenceReport {
     pub frames_per_second: f64,
 }
 
+impl SequenceReport {
+    /// The one-line summary `ba2det-cli reconstruct` prints: frames registered, points, RMSE, speed and, when
+    /// known, the trajectory error; the reason when the sequence was skipped; `None` when it has no figures.
+    pub fn summary(&self) -> Option<String> {
+        if let Some(reason) = &self.skipped {
+            return Some(format!("sequence {}: skipped ({reason})", self.sequence));
+        }
+        let s = self.stats.as_ref()?;
+        let mut line = format!(
+            "sequence {}: {}/{} frames registered, {} points ({} ground, {} dynamic), RMSE {:.2} px, {:.1} \
+             frames/s",
+            self.sequence,
+            s.registered,
+            s.frames,
+            s.points,
+            s.ground_points,
+            s.dynamic_points,
+            s.reprojection_rmse_px,
+            self.frames_per_second
+        );
+        if let Some(t) = &self.trajectory {
+            line.push_str(&format!(
+                ", ATE {:.3} m ({:.3} % of {:.0} m), scale error {:.1} %",
+                t.ate_sim3_m, t.ate_sim3_percent, t.path_length_m, t.scale_error_percent
+            ));
+        }
+        Some(line)
+    }
+}
+
 /// Compares the registered camera centres with the dataset's poses.
 pub fn evaluate_trajectory(recon: &Reconstruction, input: &SequenceInput) -> Option<TrajectoryEvaluation> {
     let mut est = Vec::new();
