@@ -13,7 +13,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use ba2det_train::{Ba2detConfig, StageOptions};
+use ba2det_train::StageOptions;
+use ba2det_train::demo::DemoRunConfig;
 
 /// `configs/ba2det_demo.toml`, built in.
 const DEMO_CONFIG: &str = include_str!("../../../configs/ba2det_demo.toml");
@@ -37,10 +38,10 @@ pub struct Args {
     pub fresh: bool,
 }
 
-/// Parses a built-in config.
-fn builtin(text: &str, name: &str) -> anyhow::Result<Ba2detConfig> {
-    let config: Ba2detConfig =
-        toml::from_str(text).with_context(|| format!("parsing the built-in {name}"))?;
+/// Parses and validates a built-in config.
+fn builtin(text: &str, name: &str) -> anyhow::Result<DemoRunConfig> {
+    let config = DemoRunConfig::from_toml_str(text)
+        .map_err(|reason| anyhow::anyhow!("parsing the built-in {name}: {reason}"))?;
     config
         .validate()
         .map_err(|reason| anyhow::anyhow!("the built-in {name}: {reason}"))?;
@@ -50,7 +51,7 @@ fn builtin(text: &str, name: &str) -> anyhow::Result<Ba2detConfig> {
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = match (&args.config, args.quick) {
-        (Some(path), _) => Ba2detConfig::from_toml_file(path)?,
+        (Some(path), _) => DemoRunConfig::from_toml_file(path)?,
         (None, true) => builtin(QUICK_CONFIG, "configs/ba2det_quick.toml")?,
         (None, false) => builtin(DEMO_CONFIG, "configs/ba2det_demo.toml")?,
     };

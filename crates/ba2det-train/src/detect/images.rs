@@ -21,7 +21,7 @@ use crate::inference::Predictor;
 /// # Errors
 /// As [`find_jobs`]; [`TrainError::Selection`] when no image is found; [`TrainError::Image`] naming an
 /// unreadable image; [`TrainError::Model`] on readback failures; [`TrainError::Dataset`] or
-/// [`TrainError::Output`] when an output cannot be written or drawn.
+/// [`TrainError::Picture`] when an output cannot be written or drawn.
 pub fn images(predictor: &Predictor, options: &DetectOptions) -> Result<DetectReport, TrainError> {
     let found = find_jobs(
         &options.data,

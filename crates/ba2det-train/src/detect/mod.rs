@@ -269,8 +269,10 @@ impl Outputs<'_> {
             &viz::objects_overlay(image, camera, shown),
         )?;
         let bev_path = self.out.join("bev").join(sequence).join(&file);
-        let bev = viz::objects_bev(shown)
-            .map_err(|e| TrainError::Output(format!("drawing {}: {e}", bev_path.display())))?;
+        let bev = viz::objects_bev(shown).map_err(|e| TrainError::Picture {
+            path: bev_path.clone(),
+            reason: e.to_string(),
+        })?;
         ba2det_data::io::write_png_atomic(&bev_path, &bev)?;
         Ok(())
     }
