@@ -75,3 +75,53 @@ fn the_whole_method_benchmark_trains_the_detector_benchmark_network() {
     assert_eq!(file.demo.held_out_sequences, 2);
     assert_eq!(detector.data.val_sequences, ["0008", "0009"]);
 }
+
+/// The three trackers have distinct section names (`[sfm.klt]`, `[pseudo.track2d]`, `[lba.refine.tracker3d]`)
+/// and enum values are snake_case; configs written with the earlier names (`tracker`, `"Given"`,
+/// `"CameraMotion"`, `"Closeness"`) still read to the same values.
+#[test]
+fn tracker_sections_and_enum_values_read_in_new_and_earlier_spellings() {
+    let new = r#"
+[sfm]
+pose_mode = "given"
+[sfm.klt]
+cell_size = 9
+[pseudo.track2d]
+prediction = "none"
+[pseudo.boxfit]
+criterion = "min_area"
+[lba.refine.tracker3d]
+min_score = 0.25
+"#;
+    let earlier = r#"
+[sfm]
+pose_mode = "Given"
+[sfm.tracker]
+cell_size = 9
+[pseudo.tracker]
+prediction = "None"
+[pseudo.boxfit]
+criterion = "MinArea"
+[lba.refine.tracker]
+min_score = 0.25
+"#;
+    let a = ba2det_train::demo::DemoRunConfig::from_toml_str(new).expect("new spellings parse");
+    let b = ba2det_train::demo::DemoRunConfig::from_toml_str(earlier).expect("earlier spellings parse");
+    assert_eq!(a, b);
+    let s = &a.stages;
+    assert_eq!(s.sfm.pose_mode, ba2det_geom::sfm::PoseMode::Given);
+    assert_eq!(s.sfm.klt.cell_size, 9);
+    assert_eq!(
+        s.pseudo.track2d.prediction,
+        ba2det_geom::track2d::MotionPrediction::None
+    );
+    assert_eq!(s.lba.refine.tracker3d.min_score, 0.25);
+    let written = a.to_toml().expect("serialises");
+    for section in ["[sfm.klt]", "[pseudo.track2d]", "[lba.refine.tracker3d]"] {
+        assert!(
+            written.contains(section),
+            "the resolved config names {section}:\n{written}"
+        );
+    }
+    assert!(written.contains("pose_mode = \"given\""), "{written}");
+}

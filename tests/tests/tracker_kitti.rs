@@ -22,7 +22,7 @@ use std::path::Path;
 
 use ba2det_data::kitti::label::ObjectClass;
 use ba2det_data::kitti::read_tracking_labels;
-use ba2det_geom::track3d::{Detection3d, FallbackAssociation, TrackerConfig};
+use ba2det_geom::track3d::{Detection3d, FallbackAssociation, Tracker3dConfig};
 use ba2det_geom::{Box3d, CameraFromWorld, Tracker3d};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -86,7 +86,7 @@ impl Figures {
     }
 }
 
-fn evaluate(sequences: &[(String, Sequence)], config: &TrackerConfig, seed: u64) -> Figures {
+fn evaluate(sequences: &[(String, Sequence)], config: &Tracker3dConfig, seed: u64) -> Figures {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut fig = Figures::default();
     let pose = CameraFromWorld::identity();
@@ -162,19 +162,19 @@ fn evaluate(sequences: &[(String, Sequence)], config: &TrackerConfig, seed: u64)
 fn tracker_keeps_identities_on_noisy_kitti_car_labels() {
     let Some(sequences) = load_sequences() else { return };
     let configs = [
-        ("ImmortalTracker default (3D IoU)", TrackerConfig::default()),
+        ("ImmortalTracker default (3D IoU)", Tracker3dConfig::default()),
         (
             "+ fallback BEV-GIoU ≤ 1.5",
-            TrackerConfig {
+            Tracker3dConfig {
                 fallback: FallbackAssociation::BevGiou { max_cost: 1.5 },
-                ..TrackerConfig::default()
+                ..Tracker3dConfig::default()
             },
         ),
         (
             "+ fallback centre ≤ 3 m",
-            TrackerConfig {
+            Tracker3dConfig {
                 fallback: FallbackAssociation::CenterDistance { max_distance_m: 3.0 },
-                ..TrackerConfig::default()
+                ..Tracker3dConfig::default()
             },
         ),
     ];

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long)]
     pub depth_confidence_relative: Option<f64>,
     /// Candidates decoded per image. Default: `DecodeConfig::default()`'s (100), or 50 with `--video`, whose
-    /// tracker was set on 3×3 max-pool peaks (`DecodeConfig::heatmap_only`).
+    /// tracker was set on 3×3 max-pool peaks (`DecodeConfig::max_pool_peaks_heatmap_scored`).
     #[arg(long)]
     pub top_k: Option<usize>,
     /// Side of the max-pool window that finds heatmap peaks (odd; 1: every cell is a candidate). Default: 1,
@@ -72,7 +72,7 @@ pub struct Args {
     #[arg(long, default_value_t = false, requires = "video")]
     pub local_ba: bool,
     /// With `--video`: tracker, local BA and score-filter settings, a TOML file of `LbaConfig` fields
-    /// (`[tracker]`, `[object_ba]`, `[keypoints]`, `min_score`, ...); missing fields take their defaults.
+    /// (`[tracker3d]`, `[object_ba]`, `[keypoints]`, `min_score`, ...); missing fields take their defaults.
     #[arg(long, requires = "video")]
     pub lba_config: Option<PathBuf>,
     /// Only this sequence of a KITTI tracking folder.

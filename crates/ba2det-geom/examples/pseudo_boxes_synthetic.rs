@@ -12,7 +12,7 @@ use ba2det_geom::boxfit::{BoxFitConfig, fit_objects};
 use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene, WorldPseudoBox, evaluate};
 use ba2det_geom::cluster::{ClusterConfig, double_cluster};
 use ba2det_geom::iou::bev_iou;
-use ba2det_geom::track2d::{TrackerConfig, link_tracks};
+use ba2det_geom::track2d::{Track2dConfig, link_tracks};
 use clap::Parser;
 
 /// DoubleClustering + box fitting on synthetic reconstructions with known ground truth.
@@ -55,7 +55,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let tracks = link_tracks(
             &scene.boxes_per_frame,
             &scene.reconstruction,
-            &TrackerConfig::default(),
+            &Track2dConfig::default(),
         );
         let objects = double_cluster(
             &scene.reconstruction,

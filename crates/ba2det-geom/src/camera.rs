@@ -24,6 +24,22 @@ use crate::GeometryError;
 /// Minimum depth in front of the camera (metres) for a point to project.
 pub const MIN_PROJECTION_DEPTH: f64 = 1e-3;
 
+/// The intrinsics of KITTI's left colour camera (P2 of the tracking benchmark's calibration, e.g. sequence 0000)
+/// at its full 1242 × 375 size, pixels: the one definition of the KITTI camera for the synthetic generator, the
+/// default camera of uncalibrated images, and the tests.
+pub const KITTI_INTRINSICS: Intrinsics = Intrinsics {
+    fx: 721.5377,
+    fy: 721.5377,
+    cx: 609.5593,
+    cy: 172.854,
+};
+
+/// KITTI's full image width, pixels.
+pub const KITTI_WIDTH: u32 = 1242;
+
+/// KITTI's full image height, pixels.
+pub const KITTI_HEIGHT: u32 = 375;
+
 /// Focal lengths and principal point, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intrinsics {
@@ -58,6 +74,12 @@ pub struct PinholeCamera {
 }
 
 impl PinholeCamera {
+    /// KITTI's left colour camera ([`KITTI_INTRINSICS`], 1242 × 375) without its offset from the reference
+    /// camera: the camera of the synthetic generator and of the tests.
+    pub fn kitti() -> Self {
+        Self::new(KITTI_INTRINSICS, KITTI_WIDTH, KITTI_HEIGHT)
+    }
+
     /// A camera with no offset from the reference frame.
     pub fn new(intrinsics: Intrinsics, width: u32, height: u32) -> Self {
         Self {

@@ -44,7 +44,7 @@ pub mod triangulation;
 
 pub use box2d::Box2d;
 pub use box3d::{Box3d, Dimensions, alpha_from_yaw, yaw_from_alpha};
-pub use camera::{Intrinsics, PinholeCamera};
+pub use camera::{Intrinsics, KITTI_HEIGHT, KITTI_INTRINSICS, KITTI_WIDTH, PinholeCamera};
 pub use error::GeometryError;
 pub use object_ba::{ObjectBaConfig, ObjectBaResult, ObjectTrack, refine_object_track};
 pub use pose::{
@@ -54,4 +54,4 @@ pub use pose::{
 pub use reconstruction::{
     Plane, PointObservation, PointStatus, ReconstructedFrame, Reconstruction, ScaleSource, ScenePoint,
 };
-pub use track3d::{Detection3d, TrackedBox, Tracker3d, TrackerConfig};
+pub use track3d::{Detection3d, TrackedBox, Tracker3d, Tracker3dConfig};

@@ -60,18 +60,23 @@ impl Track2d {
 }
 
 /// How the tracker predicts where a box moves to in the next frame.
+///
+/// In TOML: `"none"` or `"camera_motion"` (snake_case; the earlier `"None"` / `"CameraMotion"` are still read).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum MotionPrediction {
     /// The box stays where it was in the image.
+    #[serde(alias = "None")]
     None,
     /// The box is moved by the reconstructed camera motion, as a static object at its estimated depth.
+    #[serde(alias = "CameraMotion")]
     CameraMotion,
 }
 
 /// Settings of the IoU tracker used for boxes without track ids.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct TrackerConfig {
+pub struct Track2dConfig {
     /// Minimum IoU between a predicted and a new box to link them.
     pub min_iou: f64,
     /// A track with no box for more than this many frames is closed.
@@ -80,7 +85,7 @@ pub struct TrackerConfig {
     pub prediction: MotionPrediction,
 }
 
-impl Default for TrackerConfig {
+impl Default for Track2dConfig {
     /// IoU ≥ 0.3 after camera-motion prediction, gaps up to 3 frames: KITTI-rate video (10 Hz, ~1 m per frame),
     /// where a parked car's box moves by up to tens of pixels per frame near the image border.
     fn default() -> Self {
@@ -99,7 +104,7 @@ impl Default for TrackerConfig {
 pub fn link_tracks(
     boxes_per_frame: &[Vec<LabelledBox>],
     reconstruction: &Reconstruction,
-    config: &TrackerConfig,
+    config: &Track2dConfig,
 ) -> Vec<Track2d> {
     let mut tracks: Vec<Track2d> = Vec::new();
     let mut by_label: std::collections::BTreeMap<(String, i64), usize> = std::collections::BTreeMap::new();
@@ -133,7 +138,7 @@ pub fn link_tracks(
 fn track_unlabelled(
     boxes_per_frame: &[Vec<LabelledBox>],
     reconstruction: &Reconstruction,
-    config: &TrackerConfig,
+    config: &Track2dConfig,
 ) -> Vec<Track2d> {
     let mut tracks: Vec<Track2d> = Vec::new();
     let mut open: Vec<usize> = Vec::new();
@@ -292,7 +297,7 @@ mod tests {
             }
         }
         let (mut right, mut total) = (0usize, 0usize);
-        for track in link_tracks(truth, &scene.reconstruction, &TrackerConfig::default()) {
+        for track in link_tracks(truth, &scene.reconstruction, &Track2dConfig::default()) {
             for pair in track.boxes.windows(2) {
                 total += 1;
                 right += usize::from(owner.get(&pair[0]) == owner.get(&pair[1]));
@@ -307,7 +312,7 @@ mod tests {
         let tracks = link_tracks(
             &scene.boxes_per_frame,
             &scene.reconstruction,
-            &TrackerConfig::default(),
+            &Track2dConfig::default(),
         );
         let mut ids: Vec<i64> = tracks.iter().filter_map(|t| t.label_track_id).collect();
         ids.sort_unstable();
@@ -326,15 +331,15 @@ mod tests {
     #[test]
     fn camera_motion_prediction_links_boxes_without_ids() {
         let scene = SyntheticScene::generate(&SceneConfig::default()).unwrap();
-        let static_config = TrackerConfig {
+        let static_config = Track2dConfig {
             prediction: MotionPrediction::None,
-            ..TrackerConfig::default()
+            ..Track2dConfig::default()
         };
         // Every frame (1 m of travel), and every third frame (3 m: boxes near the border jump).
         for (stride, floor) in [(1, 0.98), (3, 0.9)] {
             let truth = boxes(&scene, stride, true);
             let unlabelled = boxes(&scene, stride, false);
-            let predicted = link_tracks(&unlabelled, &scene.reconstruction, &TrackerConfig::default());
+            let predicted = link_tracks(&unlabelled, &scene.reconstruction, &Track2dConfig::default());
             let accuracy = link_accuracy(&truth, &scene, &predicted);
             let plain = link_tracks(&unlabelled, &scene.reconstruction, &static_config);
             let plain_accuracy = link_accuracy(&truth, &scene, &plain);
@@ -358,7 +363,7 @@ mod tests {
         let tracks = link_tracks(
             &scene.boxes_per_frame,
             &scene.reconstruction,
-            &TrackerConfig::default(),
+            &Track2dConfig::default(),
         );
         let mut ious = Vec::new();
         for t in tracks.iter().filter(|t| !scene.is_moving(t.label_track_id)) {

@@ -39,7 +39,7 @@ use crate::targets::bin_center;
 ///
 /// The candidates, the NMS IoU and the two depth-confidence weights were chosen on two synthetic videos of
 /// seed 2, not the benchmark's; the README's benchmark section gives what they changed there against the 3×3
-/// peaks of [`DecodeConfig::max_pool_peaks`]. [`DecodeConfig::heatmap_only`] leaves the score alone.
+/// peaks of [`DecodeConfig::max_pool_peaks`]. [`DecodeConfig::max_pool_peaks_heatmap_scored`] leaves the score alone.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DecodeConfig {
@@ -90,7 +90,7 @@ impl DecodeConfig {
     /// [`Self::max_pool_peaks`] with the score left at the heatmap score (no depth confidence): for consumers
     /// whose score thresholds were set on heatmap scores of the 3×3 peaks (the lba stage's tracker, the
     /// self-retraining relabelling).
-    pub fn heatmap_only() -> Self {
+    pub fn max_pool_peaks_heatmap_scored() -> Self {
         Self {
             depth_confidence_per_metre: 0.0,
             depth_confidence_relative: 0.0,
@@ -418,7 +418,13 @@ pub(crate) mod tests {
             })
             .collect();
         let out = ideal_output(&targets, &config, &device);
-        let decoded = decode(out, &config, &cams, &DecodeConfig::heatmap_only()).unwrap();
+        let decoded = decode(
+            out,
+            &config,
+            &cams,
+            &DecodeConfig::max_pool_peaks_heatmap_scored(),
+        )
+        .unwrap();
         for (cam, dets) in cams.iter().zip(&decoded) {
             assert_eq!(dets.len(), 3, "{dets:#?}");
             for gt in scene() {
@@ -494,13 +500,13 @@ pub(crate) mod tests {
         let settings = DecodeConfig {
             depth_confidence_per_metre: 0.5,
             depth_confidence_relative: 3.0,
-            ..DecodeConfig::heatmap_only()
+            ..DecodeConfig::max_pool_peaks_heatmap_scored()
         };
         let plain = decode(
             out.clone(),
             &config,
             std::slice::from_ref(&cam),
-            &DecodeConfig::heatmap_only(),
+            &DecodeConfig::max_pool_peaks_heatmap_scored(),
         )
         .unwrap();
         let weighted = decode(out, &config, std::slice::from_ref(&cam), &settings).unwrap();

@@ -40,13 +40,13 @@ struct Args {
     /// Folder that receives each seed's dataset and pseudo labels, in `SEED/`.
     #[arg(long, default_value = "/tmp/ba2det-pseudo-synth")]
     out: PathBuf,
-    /// Tracker cell size inside boxes, pixels (`TrackerConfig::box_cell_size`).
+    /// Tracker cell size inside boxes, pixels (`KltConfig::box_cell_size`).
     #[arg(long)]
     box_cell: Option<u32>,
-    /// Tracker FAST threshold inside boxes (`TrackerConfig::box_fast_threshold`).
+    /// Tracker FAST threshold inside boxes (`KltConfig::box_fast_threshold`).
     #[arg(long)]
     box_fast: Option<f32>,
-    /// Tracker minimum eigenvalue inside boxes (`TrackerConfig::box_min_eigenvalue`).
+    /// Tracker minimum eigenvalue inside boxes (`KltConfig::box_min_eigenvalue`).
     #[arg(long)]
     box_eig: Option<f32>,
     /// Ground-contact depth ratio (`SfmConfig::contact_depth_ratio`); 0: off.
@@ -127,24 +127,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..SfmConfig::default()
         };
         if let Some(v) = args.box_cell {
-            sfm.tracker.box_cell_size = v;
+            sfm.klt.box_cell_size = v;
         }
         if let Some(v) = args.box_fast {
-            sfm.tracker.box_fast_threshold = v;
+            sfm.klt.box_fast_threshold = v;
         }
         if let Some(v) = args.contact {
             sfm.contact_depth_ratio = v;
         }
         if let Some(v) = args.box_eig {
-            sfm.tracker.box_min_eigenvalue = v;
+            sfm.klt.box_min_eigenvalue = v;
         }
         if let Some(frame) = args.dump_corners {
-            dump_corners(
-                &input,
-                &sfm.tracker,
-                frame,
-                &dir.join(format!("corners_{frame}.png")),
-            )?;
+            dump_corners(&input, &sfm.klt, frame, &dir.join(format!("corners_{frame}.png")))?;
         }
         let start = std::time::Instant::now();
         let (outcome, _) = run_sfm(&input, &sfm, &|_, _| {})?;
@@ -623,7 +618,7 @@ fn print_point_diagnostics(
 /// Tracks frames `0..=frame` and draws the live tracks of `frame` (red inside boxes, green elsewhere).
 fn dump_corners(
     input: &ba2det_pipeline::reconstruct::SequenceInput,
-    config: &ba2det_geom::sfm::TrackerConfig,
+    config: &ba2det_geom::sfm::KltConfig,
     frame: usize,
     path: &std::path::Path,
 ) -> Result<(), Box<dyn std::error::Error>> {

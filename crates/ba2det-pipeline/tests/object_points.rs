@@ -5,7 +5,7 @@
 use std::collections::HashSet;
 
 use ba2det_data::kitti::TrackingDataset;
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::{SynthConfig, render_and_open};
 use ba2det_geom::pose::{CameraFromCamera, rotation_about_y};
 use ba2det_geom::sfm::{PoseMode, SfmConfig, SfmOutcome};
 use ba2det_geom::{Box3d, PointStatus};
@@ -40,12 +40,7 @@ fn ray_hits(b: &Box3d, origin: &Point3<f64>, ray: &Vector3<f64>) -> Option<f64> 
 #[test]
 fn points_on_moving_cars_are_flagged_dynamic_and_parked_cars_get_points() {
     let data = tempfile::tempdir().unwrap();
-    let config = SynthConfig {
-        frames: 20,
-        sequences: 1,
-        ..SynthConfig::default()
-    };
-    generate_dataset(&config, data.path(), &mut |_| {}).unwrap();
+    render_and_open(data.path(), SynthConfig::default().seed, 1, 20, 1.0).unwrap();
     let input = open_sequences(data.path(), None).unwrap().remove(0);
     let sfm = SfmConfig {
         pose_mode: PoseMode::Given,

@@ -1,19 +1,14 @@
 //! Reconstruction of a synthetic sequence (`ba2det_data::synth`, 30 frames at 1242 × 375) scored against its
 //! ground-truth poses: the synthetic quality bars for reprojection error and trajectory error.
 
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::{SynthConfig, render_and_open};
 use ba2det_geom::sfm::{PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{open_sequences, reconstruct_sequence};
 
 #[test]
 fn a_synthetic_drive_is_recovered_within_the_synthetic_bars() {
     let data = tempfile::tempdir().unwrap();
-    let config = SynthConfig {
-        frames: 30,
-        sequences: 1,
-        ..SynthConfig::default()
-    };
-    generate_dataset(&config, data.path(), &mut |_| {}).unwrap();
+    render_and_open(data.path(), SynthConfig::default().seed, 1, 30, 1.0).unwrap();
     let inputs = open_sequences(data.path(), None).unwrap();
     assert_eq!(inputs.len(), 1);
     for mode in [PoseMode::Estimate, PoseMode::Given] {

@@ -4,16 +4,17 @@ use serde::{Deserialize, Serialize};
 
 use super::SynthError;
 
-/// KITTI-like intrinsics of the full-size image (the left colour camera of the KITTI tracking benchmark).
-pub const KITTI_FOCAL: f64 = 721.5377;
+/// KITTI-like intrinsics of the full-size image (the left colour camera of the KITTI tracking benchmark,
+/// [`ba2det_geom::KITTI_INTRINSICS`]).
+pub const KITTI_FOCAL: f64 = ba2det_geom::KITTI_INTRINSICS.fx;
 /// Principal point u of the full-size image, pixels.
-pub const KITTI_CX: f64 = 609.5593;
+pub const KITTI_CX: f64 = ba2det_geom::KITTI_INTRINSICS.cx;
 /// Principal point v of the full-size image, pixels.
-pub const KITTI_CY: f64 = 172.854;
+pub const KITTI_CY: f64 = ba2det_geom::KITTI_INTRINSICS.cy;
 /// Full-size image width, pixels.
-pub const KITTI_WIDTH: u32 = 1242;
+pub const KITTI_WIDTH: u32 = ba2det_geom::KITTI_WIDTH;
 /// Full-size image height, pixels.
-pub const KITTI_HEIGHT: u32 = 375;
+pub const KITTI_HEIGHT: u32 = ba2det_geom::KITTI_HEIGHT;
 
 /// Everything that determines a synthetic dataset. The same config (seed included) gives byte-identical files.
 ///

@@ -1,7 +1,7 @@
 //! Rendering one frame of a sequence and deriving its ground truth from the id buffer.
 
 use ba2det_geom::polygon::{area, convex_hull, convex_intersection};
-use ba2det_geom::{Box2d, Box3d, Dimensions, Intrinsics, PinholeCamera, WorldFromCamera};
+use ba2det_geom::{Box2d, Box3d, Dimensions, PinholeCamera, WorldFromCamera};
 use image::RgbImage;
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use rayon::prelude::*;
@@ -9,7 +9,7 @@ use rayon::prelude::*;
 use crate::kitti::{KittiObject, ObjectClass, TrackMeta, TrackedObject};
 
 use super::SynthError;
-use super::config::{KITTI_CX, KITTI_CY, KITTI_FOCAL, KITTI_HEIGHT, KITTI_WIDTH, SynthConfig};
+use super::config::SynthConfig;
 use super::noise::{gaussianish, hash32};
 use super::raster::{self, NO_OBJECT, ScreenTri, View};
 use super::scene::Scene;
@@ -22,16 +22,7 @@ pub const PARTLY_OCCLUDED_MAX_OCCLUDED: f64 = 0.5;
 
 /// The full-size KITTI-like camera (`P2 = K [I | 0]`).
 pub fn kitti_camera() -> PinholeCamera {
-    PinholeCamera::new(
-        Intrinsics {
-            fx: KITTI_FOCAL,
-            fy: KITTI_FOCAL,
-            cx: KITTI_CX,
-            cy: KITTI_CY,
-        },
-        KITTI_WIDTH,
-        KITTI_HEIGHT,
-    )
+    PinholeCamera::kitti()
 }
 
 /// The KITTI occlusion level (0 fully visible, 1 partly, 2 largely occluded) of an object of which

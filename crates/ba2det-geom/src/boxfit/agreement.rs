@@ -190,11 +190,10 @@ pub struct RefineConfig {
 
 impl Default for RefineConfig {
     /// Objects seen over ≥ 30°, faces moving up to 1.5 m in 5 cm steps, up to 10 sweeps, 70 % of the points kept
-    /// inside, a gain of ≥ 0.05 needed, boxes already agreeing ≥ 0.7 left alone. Measured on the rendered
-    /// synthetic seeds 201–209 with ba2det-pipeline's `examples/pseudo_synth` (`DIAG=1` prints each object):
-    /// on 201–203 it lifts the fitted boxes at BEV IoU ≥ 0.5 from 7 to 11 of 22 and hurts only boxes seen over
-    /// < 30°; without `keep_above` it shrank good complete boxes towards the rendered cars' silhouettes (median
-    /// centre error of seed 204's complete labels 0.13 → 0.37 m).
+    /// inside, a gain of ≥ 0.05 needed, boxes already agreeing ≥ 0.7 left alone: refinement helps boxes seen
+    /// over a wide angle and hurts those seen over a narrow one, and without `keep_above` it shrinks good
+    /// complete boxes towards the cars' silhouettes. Chosen with ba2det-pipeline's `examples/pseudo_synth`
+    /// (`--diag` prints each object); the measurements are in the README ("How the defaults were chosen").
     fn default() -> Self {
         Self {
             enabled: true,

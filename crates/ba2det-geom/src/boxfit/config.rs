@@ -8,13 +8,18 @@ use super::agreement::{AgreementConfig, RefineConfig};
 use crate::Dimensions;
 
 /// How the bird's-eye-view rectangle is chosen among the orientations searched.
+///
+/// In TOML: `"min_area"` or `"closeness"` (snake_case; the earlier `"MinArea"` / `"Closeness"` are still read).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum RectangleCriterion {
     /// The rectangle of least area around the points: right when the whole outline is seen.
+    #[serde(alias = "MinArea")]
     MinArea,
     /// L-shape search: the orientation whose rectangle edges the points hug most closely (the closeness criterion
     /// of Zhang et al., "Efficient L-shape fitting for vehicle detection using laser scanners", 2017); right also
     /// when only two faces (or one) of a car are seen.
+    #[serde(alias = "Closeness")]
     Closeness,
 }
 
@@ -76,14 +81,11 @@ impl CompletenessConfig {
 
 impl Default for CompletenessConfig {
     /// 30° of viewing directions, ≥ 30 points, both sides ≥ 80 % of the prior minimum, and agreement ≥ 0.6 with
-    /// the 2D boxes (`examples/pseudo_synth` in ba2det-pipeline, rendered 40-frame videos, static cars ≤ 50 m):
-    /// - the agreement gate: the complete fits that passed everything else but sat 1–3 m off (drifted points
-    ///   trailing behind the car) agreed 0.37–0.53 with their 2D boxes, the good ones 0.62–0.69;
-    /// - looser span/point/extent limits (15°, 20, 70 %), chosen on seeds 201–209, kept precision there but
-    ///   admitted wrong boxes on fresh seeds (210–221: precision 0.29–0.65; a car seen over 32° from 37 m with
-    ///   only 2.4 m of its length observed was fitted 60° off yet agreed 0.64), so the limits are back at 30°,
-    ///   30 points and 80 %: seeds 214–221 then give 43 complete lines at precision 1.00, and the fresh seeds
-    ///   222–233 244 lines at 1.00.
+    /// the 2D boxes. The agreement gate rejects complete fits that pass everything else but sit metres off
+    /// (drifted points trailing behind the car agree clearly less with their 2D boxes than good fits do); looser
+    /// span/point/extent limits admitted wrong boxes on seeds they were not chosen on. Chosen with
+    /// ba2det-pipeline's `examples/pseudo_synth` (rendered 40-frame videos, static cars ≤ 50 m); the
+    /// measurements are in the README ("How the defaults were chosen").
     fn default() -> Self {
         Self {
             min_view_span_deg: 30.0,

@@ -536,7 +536,7 @@ mod tests {
     fn fit_objects_scores_every_fit_against_its_2d_boxes_and_gates_completeness_on_it() {
         use crate::cluster::synthetic::{SceneConfig, SyntheticScene};
         use crate::cluster::{ClusterConfig, double_cluster};
-        use crate::track2d::{TrackerConfig, link_tracks};
+        use crate::track2d::{Track2dConfig, link_tracks};
         let scene = SyntheticScene::generate(&SceneConfig {
             seed: 11,
             ..SceneConfig::default()
@@ -545,7 +545,7 @@ mod tests {
         let tracks = link_tracks(
             &scene.boxes_per_frame,
             &scene.reconstruction,
-            &TrackerConfig::default(),
+            &Track2dConfig::default(),
         );
         let config = BoxFitConfig::default();
         let objects = double_cluster(

@@ -29,7 +29,7 @@ mod tests {
     use super::synthetic::{PseudoQuality, SceneConfig, SyntheticScene, WorldPseudoBox, evaluate};
     use super::*;
     use crate::boxfit::{BoxFitConfig, fit_objects};
-    use crate::track2d::{TrackerConfig, link_tracks};
+    use crate::track2d::{Track2dConfig, link_tracks};
 
     struct Run {
         scene: SyntheticScene,
@@ -46,7 +46,7 @@ mod tests {
         let tracks = link_tracks(
             &scene.boxes_per_frame,
             &scene.reconstruction,
-            &TrackerConfig::default(),
+            &Track2dConfig::default(),
         );
         let fit_config = BoxFitConfig::default();
         let objects = double_cluster(

@@ -23,7 +23,7 @@ use crate::pose::{CameraFromCamera, angle_distance_mod_pi, rotation_about_y};
 use crate::reconstruction::{PointObservation, PointStatus, ScaleSource, ScenePoint};
 use crate::track2d::LabelledBox;
 use crate::{
-    Box3d, CameraFromWorld, Dimensions, GeometryError, Intrinsics, PinholeCamera, Plane, ReconstructedFrame,
+    Box3d, CameraFromWorld, Dimensions, GeometryError, PinholeCamera, Plane, ReconstructedFrame,
     Reconstruction, WorldFromCamera,
 };
 
@@ -109,16 +109,7 @@ pub struct SyntheticScene {
 
 /// KITTI-like camera (P2 intrinsics of the tracking sequences, 1242 × 375).
 pub fn kitti_like_camera() -> PinholeCamera {
-    PinholeCamera::new(
-        Intrinsics {
-            fx: 721.5377,
-            fy: 721.5377,
-            cx: 609.5593,
-            cy: 172.854,
-        },
-        1242,
-        375,
-    )
+    PinholeCamera::kitti()
 }
 
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {

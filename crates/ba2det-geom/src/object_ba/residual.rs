@@ -146,20 +146,10 @@ pub fn lateral_velocity(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Intrinsics;
     use nalgebra::{DMatrix, Rotation3};
 
     fn camera() -> PinholeCamera {
-        let mut c = PinholeCamera::new(
-            Intrinsics {
-                fx: 721.5,
-                fy: 721.5,
-                cx: 609.6,
-                cy: 172.9,
-            },
-            1242,
-            375,
-        );
+        let mut c = PinholeCamera::kitti();
         c.offset = Vector3::new(0.06, -0.001, 0.002);
         c
     }

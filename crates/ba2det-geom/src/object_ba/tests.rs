@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::pose::{angle_distance, angle_distance_mod_pi, rotation_about_y};
-use crate::{Box3d, CameraFromWorld, Dimensions, GeometryError, Intrinsics, PinholeCamera, WorldFromCamera};
+use crate::{Box3d, CameraFromWorld, Dimensions, GeometryError, PinholeCamera, WorldFromCamera};
 
 fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
     let u1: f64 = rng.random_range(1e-12..1.0);
@@ -18,16 +18,7 @@ fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
 }
 
 fn camera() -> PinholeCamera {
-    PinholeCamera::new(
-        Intrinsics {
-            fx: 721.5,
-            fy: 721.5,
-            cx: 609.6,
-            cy: 172.9,
-        },
-        1242,
-        375,
-    )
+    PinholeCamera::kitti()
 }
 
 const FRAMES: u32 = 20;

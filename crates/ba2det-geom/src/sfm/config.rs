@@ -4,16 +4,22 @@ use serde::{Deserialize, Serialize};
 
 use crate::ba::BaConfig;
 use crate::ground::PlaneRansacConfig;
-use crate::sfm::tracker::TrackerConfig;
+use crate::sfm::tracker::KltConfig;
 use crate::triangulation::TriangulationConfig;
 
 /// Where the camera poses come from.
+///
+/// In TOML and JSON: `"given"` or `"estimate"` (snake_case, as every enum of the configs; the earlier
+/// `"Given"` / `"Estimate"` are still read).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
 pub enum PoseMode {
     /// Use the ego poses given with the frames, held fixed; points are triangulated metrically.
+    #[serde(alias = "Given")]
     Given,
     /// Estimate the poses (monocular SfM); metric scale from the camera height over the road plane.
     #[default]
+    #[serde(alias = "Estimate")]
     Estimate,
 }
 
@@ -23,8 +29,9 @@ pub enum PoseMode {
 pub struct SfmConfig {
     /// Poses given or estimated.
     pub pose_mode: PoseMode,
-    /// Feature tracking.
-    pub tracker: TrackerConfig,
+    /// KLT feature tracking (`[sfm.klt]`; `[sfm.tracker]`, its earlier name, is still read).
+    #[serde(alias = "tracker")]
+    pub klt: KltConfig,
     /// Acceptance of triangulated points.
     pub triangulation: TriangulationConfig,
     /// Windowed and global bundle adjustment.
@@ -107,7 +114,7 @@ impl Default for SfmConfig {
     fn default() -> Self {
         Self {
             pose_mode: PoseMode::Estimate,
-            tracker: TrackerConfig::default(),
+            klt: KltConfig::default(),
             triangulation: TriangulationConfig::default(),
             ba: BaConfig::default(),
             essential_threshold_px: 1.0,

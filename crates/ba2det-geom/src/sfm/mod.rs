@@ -15,4 +15,4 @@ pub use report::{
     StageTimes,
 };
 pub use sequential::{SequentialSfm, box_index_of};
-pub use tracker::{GrayImage, KltTracker, Track, TrackerConfig};
+pub use tracker::{GrayImage, KltConfig, KltTracker, Track};

@@ -59,7 +59,7 @@ impl<'a> GrayImage<'a> {
 /// Settings of the KLT tracker.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
-pub struct TrackerConfig {
+pub struct KltConfig {
     /// Side of the detection grid cells, pixels; at most one new corner per empty cell.
     pub cell_size: u32,
     /// FAST intensity threshold (0–255).
@@ -77,7 +77,7 @@ pub struct TrackerConfig {
     /// Side of the finer detection grid inside the frame's 2D boxes, pixels (0: no extra detection in boxes).
     /// Objects need dense points for clustering and box fitting, while the coarse grid gives a few per car.
     pub box_cell_size: u32,
-    /// FAST threshold inside boxes (0–255): lower than [`TrackerConfig::fast_threshold`], car paint is smooth.
+    /// FAST threshold inside boxes (0–255): lower than [`KltConfig::fast_threshold`], car paint is smooth.
     pub box_fast_threshold: f32,
     /// Least Shi–Tomasi score (smaller eigenvalue of the mean 7 × 7 structure tensor, (grey levels / px)²) of a
     /// corner detected inside a box: rejects FAST responses on straight edges and sensor noise, which Lucas–Kanade
@@ -85,7 +85,7 @@ pub struct TrackerConfig {
     pub box_min_eigenvalue: f32,
 }
 
-impl Default for TrackerConfig {
+impl Default for KltConfig {
     /// Tuned on KITTI 1226 × 370 grayscale frames (about 1 500 live tracks).
     fn default() -> Self {
         Self {
@@ -136,7 +136,7 @@ impl Track {
 
 /// Follows features through consecutive frames.
 pub struct KltTracker {
-    config: TrackerConfig,
+    config: KltConfig,
     size: Option<ImageSize>,
     previous: Option<Image<f32, 1>>,
     /// Indices into `tracks` of the live tracks.
@@ -179,7 +179,7 @@ fn kornia_error(e: impl std::fmt::Display) -> GeometryError {
 
 impl KltTracker {
     /// A tracker with no frames yet.
-    pub fn new(config: TrackerConfig) -> Self {
+    pub fn new(config: KltConfig) -> Self {
         Self {
             config,
             size: None,
@@ -211,7 +211,7 @@ impl KltTracker {
     }
 
     /// As [`KltTracker::push`], and detects corners on the finer grid of
-    /// [`TrackerConfig::box_cell_size`] inside `boxes` (the frame's 2D object boxes).
+    /// [`KltConfig::box_cell_size`] inside `boxes` (the frame's 2D object boxes).
     ///
     /// # Errors
     /// As [`KltTracker::push`].
@@ -554,7 +554,7 @@ mod tests {
         let (w, h) = (320, 200);
         let a = texture(w, h, 0.0, 0.0);
         let b = texture(w, h, 3.0, -2.0);
-        let mut tracker = KltTracker::new(TrackerConfig::default());
+        let mut tracker = KltTracker::new(KltConfig::default());
         tracker.push(GrayImage::new(w, h, &a).unwrap()).unwrap();
         let started = tracker.live_tracks();
         tracker.push(GrayImage::new(w, h, &b).unwrap()).unwrap();
@@ -590,9 +590,9 @@ mod tests {
                 .filter(|(_, p)| p.x >= b.x1 && p.x <= b.x2 && p.y >= b.y1 && p.y <= b.y2)
                 .count()
         };
-        let mut coarse = KltTracker::new(TrackerConfig::default());
+        let mut coarse = KltTracker::new(KltConfig::default());
         coarse.push(image).unwrap();
-        let mut fine = KltTracker::new(TrackerConfig::default());
+        let mut fine = KltTracker::new(KltConfig::default());
         fine.push_with_boxes(image, &[object]).unwrap();
         let (in_coarse, in_fine) = (count(&coarse, &object), count(&fine, &object));
         // 100 × 80 px: 20 cells of 20 px, 320 of 5 px.

@@ -12,7 +12,7 @@ use crate::GeometryError;
 /// detections good to about half a metre, accelerations of a few m/s².
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct TrackerConfig {
+pub struct Tracker3dConfig {
     /// Detections below this score are dropped before anything else. Default 0.5.
     pub min_score: f64,
     /// 3D NMS: a detection whose 3D IoU with a higher-scored kept one exceeds this is dropped. Default 0.25.
@@ -34,7 +34,7 @@ pub struct TrackerConfig {
     pub max_unmatched_frames: Option<u32>,
 }
 
-impl Default for TrackerConfig {
+impl Default for Tracker3dConfig {
     fn default() -> Self {
         Self {
             min_score: 0.5,
@@ -49,7 +49,7 @@ impl Default for TrackerConfig {
     }
 }
 
-impl TrackerConfig {
+impl Tracker3dConfig {
     /// Checks that every number is finite and in range.
     ///
     /// # Errors

@@ -23,10 +23,10 @@
 //! the ego motion is smooth.
 //!
 //! ```
-//! use ba2det_geom::{Box3d, CameraFromWorld, Dimensions, Detection3d, Tracker3d, TrackerConfig};
+//! use ba2det_geom::{Box3d, CameraFromWorld, Dimensions, Detection3d, Tracker3d, Tracker3dConfig};
 //! use nalgebra::Point3;
 //!
-//! let mut tracker = Tracker3d::new(TrackerConfig::default())?;
+//! let mut tracker = Tracker3d::new(Tracker3dConfig::default())?;
 //! let pose = CameraFromWorld::identity(); // no ego poses: track in the camera frame
 //! for frame in 0..5u32 {
 //!     let z = 20.0 + 0.8 * f64::from(frame);
@@ -45,7 +45,7 @@ pub mod config;
 pub mod kalman;
 pub mod tracker;
 
-pub use config::{FallbackAssociation, KalmanNoise, OutputPolicy, TrackerConfig};
+pub use config::{FallbackAssociation, KalmanNoise, OutputPolicy, Tracker3dConfig};
 pub use kalman::BoxKalman;
 pub use tracker::{Detection3d, Track3d, TrackedBox, Tracker3d};
 

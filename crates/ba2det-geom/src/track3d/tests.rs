@@ -66,7 +66,7 @@ struct Run {
 
 /// Runs the tracker over 30 frames. Car 0 is occluded in frames 12..20; each other detection is dropped with
 /// probability `drop`, has its yaw flipped by π with probability `flip`, and is perturbed by `noise_m`.
-fn run(config: TrackerConfig, seed: u64, drop: f64, flip: f64, noise_m: f64) -> Run {
+fn run(config: Tracker3dConfig, seed: u64, drop: f64, flip: f64, noise_m: f64) -> Run {
     let cars = scene();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut tracker = Tracker3d::new(config).unwrap();
@@ -104,7 +104,7 @@ fn run(config: TrackerConfig, seed: u64, drop: f64, flip: f64, noise_m: f64) -> 
 
 #[test]
 fn ids_survive_noise_missed_frames_and_an_occlusion_gap() {
-    let run = run(TrackerConfig::default(), 7, 0.15, 0.0, 0.2);
+    let run = run(Tracker3dConfig::default(), 7, 0.15, 0.0, 0.2);
     let mut ids: HashMap<usize, HashSet<u64>> = HashMap::new();
     for (car, tb) in run.matches.iter().flatten() {
         ids.entry(*car).or_default().insert(tb.track_id);
@@ -124,7 +124,7 @@ fn ids_survive_noise_missed_frames_and_an_occlusion_gap() {
 
 #[test]
 fn velocity_is_estimated_in_the_world_frame() {
-    let run = run(TrackerConfig::default(), 11, 0.0, 0.0, 0.2);
+    let run = run(Tracker3dConfig::default(), 11, 0.0, 0.0, 0.2);
     let cars = scene();
     for (car, tb) in &run.matches[29] {
         let err = (tb.velocity_in_world - cars[*car].velocity).norm();
@@ -144,7 +144,7 @@ fn velocity_is_estimated_in_the_world_frame() {
 
 #[test]
 fn flipped_detections_keep_the_track_heading() {
-    let run = run(TrackerConfig::default(), 3, 0.0, 0.3, 0.1);
+    let run = run(Tracker3dConfig::default(), 3, 0.0, 0.3, 0.1);
     let cars = scene();
     let mut flips = 0;
     // The first detection fixes a track's heading modulo π; afterwards it must never flip.
@@ -173,7 +173,7 @@ fn predictions_are_reported_only_when_the_policy_allows() {
         box_in_camera: scene()[0].box_at(0.0),
         score: 0.9,
     };
-    let mut tracker = Tracker3d::new(TrackerConfig::default()).unwrap();
+    let mut tracker = Tracker3d::new(Tracker3dConfig::default()).unwrap();
     tracker.update(0, &pose, &[det]).unwrap();
     let silent = tracker.update(1, &pose, &[]).unwrap();
     assert!(
@@ -182,7 +182,7 @@ fn predictions_are_reported_only_when_the_policy_allows() {
     );
     assert_eq!(tracker.tracks().len(), 1, "the unmatched track must be kept");
 
-    let mut config = TrackerConfig::default();
+    let mut config = Tracker3dConfig::default();
     config.output.max_frames_since_match = 3;
     let mut tracker = Tracker3d::new(config).unwrap();
     tracker.update(0, &pose, &[det]).unwrap();
@@ -198,7 +198,7 @@ fn predictions_are_reported_only_when_the_policy_allows() {
 
 #[test]
 fn low_scores_and_duplicates_are_filtered() {
-    let mut tracker = Tracker3d::new(TrackerConfig::default()).unwrap();
+    let mut tracker = Tracker3d::new(Tracker3dConfig::default()).unwrap();
     let b = scene()[0].box_at(0.0);
     let mut dup = b;
     dup.bottom_center.x += 0.1;
@@ -223,7 +223,7 @@ fn low_scores_and_duplicates_are_filtered() {
 
 #[test]
 fn frames_must_increase_and_detections_must_be_finite() {
-    let mut tracker = Tracker3d::new(TrackerConfig::default()).unwrap();
+    let mut tracker = Tracker3d::new(Tracker3dConfig::default()).unwrap();
     tracker.update(5, &CameraFromWorld::identity(), &[]).unwrap();
     let err = tracker.update(5, &CameraFromWorld::identity(), &[]).unwrap_err();
     assert!(
@@ -245,12 +245,12 @@ fn frames_must_increase_and_detections_must_be_finite() {
 
 #[test]
 fn config_round_trips_through_json_and_rejects_bad_values() {
-    let mut config = TrackerConfig {
+    let mut config = Tracker3dConfig {
         fallback: FallbackAssociation::CenterDistance { max_distance_m: 2.0 },
-        ..TrackerConfig::default()
+        ..Tracker3dConfig::default()
     };
     let json = serde_json::to_string(&config).unwrap();
-    let back: TrackerConfig = serde_json::from_str(&json).unwrap();
+    let back: Tracker3dConfig = serde_json::from_str(&json).unwrap();
     assert_eq!(back, config);
     config.max_iou_cost = 1.5;
     assert!(Tracker3d::new(config).is_err());
@@ -260,9 +260,9 @@ fn config_round_trips_through_json_and_rejects_bad_values() {
 fn fallback_relinks_a_far_noisy_object_that_iou_misses() {
     // A small box whose detections jump by 1.2 m: 3D IoU with the prediction is often 0.
     let make = |fallback| {
-        let mut tracker = Tracker3d::new(TrackerConfig {
+        let mut tracker = Tracker3d::new(Tracker3dConfig {
             fallback,
-            ..TrackerConfig::default()
+            ..Tracker3dConfig::default()
         })
         .unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(5);

@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 use crate::track3d::association::{assign, bev_giou, could_overlap, nms_3d};
-use crate::track3d::config::{FallbackAssociation, TrackerConfig};
+use crate::track3d::config::{FallbackAssociation, Tracker3dConfig};
 use crate::track3d::kalman::BoxKalman;
 use crate::{Box3d, CameraFromCamera, CameraFromWorld, GeometryError};
 
@@ -13,7 +13,7 @@ use crate::{Box3d, CameraFromCamera, CameraFromWorld, GeometryError};
 pub struct Detection3d {
     /// The box in the camera frame of its image (KITTI convention).
     pub box_in_camera: Box3d,
-    /// Detector confidence; compared with [`TrackerConfig::min_score`].
+    /// Detector confidence; compared with [`Tracker3dConfig::min_score`].
     pub score: f64,
 }
 
@@ -62,7 +62,7 @@ pub struct TrackedBox {
 /// Feed the frames in increasing order with [`Tracker3d::update`]. Run one tracker per class.
 #[derive(Debug, Clone)]
 pub struct Tracker3d {
-    config: TrackerConfig,
+    config: Tracker3dConfig,
     tracks: Vec<Track3d>,
     next_id: u64,
     last_frame: Option<u32>,
@@ -72,8 +72,8 @@ impl Tracker3d {
     /// A tracker with no tracks.
     ///
     /// # Errors
-    /// [`GeometryError::Invalid`] when the config does not validate ([`TrackerConfig::validate`]).
-    pub fn new(config: TrackerConfig) -> Result<Self, GeometryError> {
+    /// [`GeometryError::Invalid`] when the config does not validate ([`Tracker3dConfig::validate`]).
+    pub fn new(config: Tracker3dConfig) -> Result<Self, GeometryError> {
         config.validate()?;
         Ok(Self {
             config,
@@ -84,7 +84,7 @@ impl Tracker3d {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &TrackerConfig {
+    pub fn config(&self) -> &Tracker3dConfig {
         &self.config
     }
 

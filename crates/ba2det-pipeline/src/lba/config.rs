@@ -1,8 +1,8 @@
 //! Settings of tracking, keypoints, local BA and gating.
 
 use ba2det_geom::object_ba::ObjectBaConfig;
-use ba2det_geom::sfm::tracker::TrackerConfig as KltConfig;
-use ba2det_geom::track3d::{FallbackAssociation, TrackerConfig};
+use ba2det_geom::sfm::KltConfig;
+use ba2det_geom::track3d::{FallbackAssociation, Tracker3dConfig};
 use serde::{Deserialize, Serialize};
 
 /// Settings of [`crate::lba::refine_sequence`].
@@ -14,9 +14,12 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LbaConfig {
-    /// The 3D tracker. Default: [`TrackerConfig::default`] with `min_score` 0 (scores are filtered by
+    /// The 3D tracker. Default: [`Tracker3dConfig::default`] with `min_score` 0 (scores are filtered by
     /// [`LbaConfig::min_score`] first) and the BEV-GIoU fallback at cost 1.5.
-    pub tracker: TrackerConfig,
+    ///
+    /// `[lba.refine.tracker3d]`; `[lba.refine.tracker]`, its earlier name, is still read.
+    #[serde(alias = "tracker")]
+    pub tracker3d: Tracker3dConfig,
     /// The object-centric local BA. Default [`ObjectBaConfig::default`].
     pub object_ba: ObjectBaConfig,
     /// Keypoints inside the tracks' 2D boxes.
@@ -38,10 +41,10 @@ pub struct LbaConfig {
 impl Default for LbaConfig {
     fn default() -> Self {
         Self {
-            tracker: TrackerConfig {
+            tracker3d: Tracker3dConfig {
                 min_score: 0.0,
                 fallback: FallbackAssociation::BevGiou { max_cost: 1.5 },
-                ..TrackerConfig::default()
+                ..Tracker3dConfig::default()
             },
             object_ba: ObjectBaConfig::default(),
             keypoints: KeypointConfig::default(),

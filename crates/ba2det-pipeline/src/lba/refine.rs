@@ -192,7 +192,7 @@ fn track_detections(
         .collect();
     let mut tracks = Vec::new();
     for class in classes {
-        let mut tracker = Tracker3d::new(config.tracker.clone())?;
+        let mut tracker = Tracker3d::new(config.tracker3d.clone())?;
         let mut by_id: BTreeMap<u64, usize> = BTreeMap::new();
         for (position, frame) in sequence.frames.iter().enumerate() {
             let indices: Vec<usize> = kept[position]

@@ -9,7 +9,7 @@ use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject};
 use ba2det_data::synth::synth_calib;
 use ba2det_geom::pose::{angle_distance, rotation_about_y, wrap_angle};
 use ba2det_geom::sfm::tracker::Track;
-use ba2det_geom::{Box2d, Box3d, CameraFromCamera, Dimensions, Intrinsics, PinholeCamera, WorldFromCamera};
+use ba2det_geom::{Box2d, Box3d, CameraFromCamera, Dimensions, PinholeCamera, WorldFromCamera};
 use nalgebra::{Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -23,16 +23,7 @@ fn gaussian(rng: &mut ChaCha8Rng, std: f64) -> f64 {
 }
 
 fn camera() -> PinholeCamera {
-    PinholeCamera::new(
-        Intrinsics {
-            fx: 721.5,
-            fy: 721.5,
-            cx: 609.6,
-            cy: 172.9,
-        },
-        1242,
-        375,
-    )
+    PinholeCamera::kitti()
 }
 
 /// A sequence of `frames` frames (no images) with the given label lines and ego poses.
@@ -471,7 +462,7 @@ fn the_config_reads_from_partial_toml_and_rejects_unknown_fields() {
     assert_eq!(config.gate_iou, 0.6);
     assert_eq!(config.keypoints.box_margin, 0.05);
     assert_eq!(config.max_depth, 75.0);
-    assert_eq!(config.tracker, LbaConfig::default().tracker);
+    assert_eq!(config.tracker3d, LbaConfig::default().tracker3d);
     let back: LbaConfig = toml::from_str(&toml::to_string(&LbaConfig::default()).unwrap()).unwrap();
     assert_eq!(back, LbaConfig::default());
     assert!(toml::from_str::<LbaConfig>("gate_io = 0.6").is_err());

@@ -2,7 +2,7 @@
 
 use ba2det_geom::boxfit::BoxFitConfig;
 use ba2det_geom::cluster::ClusterConfig;
-use ba2det_geom::track2d::TrackerConfig;
+use ba2det_geom::track2d::Track2dConfig;
 use serde::{Deserialize, Serialize};
 
 /// What the label file gets for objects whose cluster is incomplete.
@@ -19,8 +19,10 @@ pub enum IncompletePolicy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PseudoConfig {
-    /// 2D tracking of boxes without track ids.
-    pub tracker: TrackerConfig,
+    /// 2D tracking of boxes without track ids (`[pseudo.track2d]`; `[pseudo.tracker]`, its earlier name, is
+    /// still read).
+    #[serde(alias = "tracker")]
+    pub track2d: Track2dConfig,
     /// DoubleClustering.
     pub cluster: ClusterConfig,
     /// Box fitting.
@@ -34,7 +36,7 @@ impl Default for PseudoConfig {
     /// and lets the learner predict the rest).
     fn default() -> Self {
         Self {
-            tracker: TrackerConfig::default(),
+            track2d: Track2dConfig::default(),
             cluster: ClusterConfig::default(),
             boxfit: BoxFitConfig::default(),
             incomplete: IncompletePolicy::TwoDOnly,

@@ -145,7 +145,7 @@ pub fn pseudo_label(
                 .collect()
         })
         .collect();
-    let tracks: Vec<_> = link_tracks(&boxes_per_frame, reconstruction, &config.tracker)
+    let tracks: Vec<_> = link_tracks(&boxes_per_frame, reconstruction, &config.track2d)
         .into_iter()
         .filter(|t| t.class != ObjectClass::DontCare.as_str())
         .enumerate()

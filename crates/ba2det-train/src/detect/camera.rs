@@ -3,7 +3,7 @@
 use ba2det_geom::{Intrinsics, PinholeCamera};
 
 /// KITTI's focal length at its 1242-pixel width, pixels; used when an image comes without calibration.
-pub const KITTI_FOCAL_AT_1242: f64 = 721.5377;
+pub const KITTI_FOCAL_AT_1242: f64 = ba2det_geom::KITTI_INTRINSICS.fx;
 
 /// A KITTI-like camera for a `width`×`height` image: focal length [`KITTI_FOCAL_AT_1242`] scaled to the image
 /// width (square pixels), principal point at the image centre.

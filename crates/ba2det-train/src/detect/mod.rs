@@ -78,7 +78,7 @@ pub struct VideoOptions {
 /// The decoder settings a user may choose; `None` takes the mode's default.
 ///
 /// Frame by frame the defaults are [`DecodeConfig::default`]'s. In video mode they are
-/// [`DecodeConfig::heatmap_only`]'s: heatmap scores, for the tracker's score filter, and 3×3 max-pool peaks, on
+/// [`DecodeConfig::max_pool_peaks_heatmap_scored`]'s: heatmap scores, for the tracker's score filter, and 3×3 max-pool peaks, on
 /// which the tracker was set.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DecodeOverrides {
@@ -97,11 +97,11 @@ pub struct DecodeOverrides {
 }
 
 impl DecodeOverrides {
-    /// The decoder's settings: these choices over the mode's defaults (`video`: [`DecodeConfig::heatmap_only`],
+    /// The decoder's settings: these choices over the mode's defaults (`video`: [`DecodeConfig::max_pool_peaks_heatmap_scored`],
     /// else [`DecodeConfig::default`]). Not validated (see [`DecodeConfig::validate`]).
     pub fn resolve(&self, video: bool) -> DecodeConfig {
         let base = if video {
-            DecodeConfig::heatmap_only()
+            DecodeConfig::max_pool_peaks_heatmap_scored()
         } else {
             DecodeConfig::default()
         };
@@ -308,7 +308,7 @@ mod tests {
             video,
             DecodeConfig {
                 score_threshold: 0.2,
-                ..DecodeConfig::heatmap_only()
+                ..DecodeConfig::max_pool_peaks_heatmap_scored()
             }
         );
         let chosen = DecodeOverrides {
@@ -318,7 +318,10 @@ mod tests {
         }
         .resolve(true);
         assert_eq!((chosen.top_k, chosen.bev_nms_iou), (7, 0.5));
-        assert_eq!(chosen.peak_window, DecodeConfig::heatmap_only().peak_window);
+        assert_eq!(
+            chosen.peak_window,
+            DecodeConfig::max_pool_peaks_heatmap_scored().peak_window
+        );
     }
 
     #[test]

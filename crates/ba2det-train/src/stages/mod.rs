@@ -110,9 +110,9 @@ impl Ba2detConfig {
             ("retrain.refine", &self.retrain.refine),
         ] {
             refine
-                .tracker
+                .tracker3d
                 .validate()
-                .map_err(|e| format!("{section}.tracker: {e}"))?;
+                .map_err(|e| format!("{section}.tracker3d: {e}"))?;
             refine
                 .object_ba
                 .validate()

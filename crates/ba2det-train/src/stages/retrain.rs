@@ -51,7 +51,7 @@ pub const UNFILTERED_LABELS_DIR: &str = "labels-unfiltered";
 pub struct RetrainConfig {
     /// Relabel-and-retrain rounds.
     pub rounds: usize,
-    /// Decoding of the detector while relabelling (default [`DecodeConfig::heatmap_only`]: the tracker's score
+    /// Decoding of the detector while relabelling (default [`DecodeConfig::max_pool_peaks_heatmap_scored`]: the tracker's score
     /// filter `refine.min_score` was set on heatmap scores of 3×3 max-pool peaks).
     pub decode: DecodeConfig,
     /// Images per forward pass while relabelling.
@@ -67,13 +67,13 @@ pub struct RetrainConfig {
 }
 
 impl Default for RetrainConfig {
-    /// One round; [`DecodeConfig::heatmap_only`] (3×3 peaks, top 50, heatmap score ≥ 0.1), 4 images per
+    /// One round; [`DecodeConfig::max_pool_peaks_heatmap_scored`] (3×3 peaks, top 50, heatmap score ≥ 0.1), 4 images per
     /// pass; the refinement defaults of [`LbaConfig`] (scores ≥ 0.5, 2D gate IoU 0.5, depth 0–75 m with
     /// 74–75 m dropped); the detector's epochs; no unfiltered labels.
     fn default() -> Self {
         Self {
             rounds: 1,
-            decode: DecodeConfig::heatmap_only(),
+            decode: DecodeConfig::max_pool_peaks_heatmap_scored(),
             batch_size: 4,
             refine: LbaConfig::default(),
             epochs: None,

@@ -80,7 +80,7 @@ pub fn box_index_of(boxes: &[Box2d], pixel: &Point2<f64>) -> Option<usize> {
 impl SequentialSfm {
     /// Starts a sequence shot with `camera`.
     pub fn new(camera: PinholeCamera, config: SfmConfig) -> Self {
-        let tracker = KltTracker::new(config.tracker.clone());
+        let tracker = KltTracker::new(config.klt.clone());
         Self {
             camera,
             config,

@@ -49,10 +49,9 @@ pub struct GbaConfig {
     /// G_θ boxes whose projections agree less than this with the object's 2D boxes (trimmed mean 2D IoU,
     /// [`ba2det_geom::boxfit::box_agreement`]) are not written either; 0 switches the check off. The network's
     /// confidence is learned on degraded copies of the training objects themselves and passes nearly every
-    /// box; the 2D boxes are independent evidence. Default 0.7 (`examples/gba_ablation --rendered-only
-    /// --sequences=12`): against 0.6, precision 0.62–0.80 → 0.74–0.85 and recall 0.21–0.34 → 0.13–0.26 on seeds
-    /// 401, 402, 404; on the fresh seeds 405–407 precision 0.75 / 0.85 / 0.84 (pooled 0.82) at recall 0.15–0.24
-    /// against 0.03–0.07 from box fitting alone.
+    /// box; the 2D boxes are independent evidence. Default 0.7, chosen with `examples/gba_ablation
+    /// --rendered-only --sequences 12` (precision against recall; the measurements are in the README, "How the
+    /// defaults were chosen").
     pub min_agreement: f64,
     /// G_θ's box has its side faces refined against the 2D boxes, as box fitting refines its own
     /// ([`ba2det_geom::boxfit::refine_to_boxes`]).

@@ -7,13 +7,13 @@ use serde::{Deserialize, Serialize};
 
 /// Settings of the `lba` stage after training the detector (`Ba2detConfig::detector` trains it).
 ///
-/// `Default`: [`DecodeConfig::heatmap_only`] (top 50, heatmap score ≥ 0.1, no depth confidence: the tracker's
+/// `Default`: [`DecodeConfig::max_pool_peaks_heatmap_scored`] (top 50, heatmap score ≥ 0.1, no depth confidence: the tracker's
 /// own score filter `refine.min_score` was set on heatmap scores), 8 images per forward pass, [`LbaConfig::default`], and
 /// [`MergePolicy::FillMissing`] (only GBA lines without a 3D box take a tracked box).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LbaStageConfig {
-    /// Decoding of the detector over the training videos (default [`DecodeConfig::heatmap_only`]: the
+    /// Decoding of the detector over the training videos (default [`DecodeConfig::max_pool_peaks_heatmap_scored`]: the
     /// tracker's score filter was set on heatmap scores of 3×3 max-pool peaks).
     pub decode: DecodeConfig,
     /// Images per forward pass.
@@ -27,7 +27,7 @@ pub struct LbaStageConfig {
 impl Default for LbaStageConfig {
     fn default() -> Self {
         Self {
-            decode: DecodeConfig::heatmap_only(),
+            decode: DecodeConfig::max_pool_peaks_heatmap_scored(),
             batch_size: 8,
             refine: LbaConfig::default(),
             merge: MergePolicy::FillMissing,
