@@ -113,9 +113,7 @@ pub fn kitti_like_camera() -> PinholeCamera {
 }
 
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
-    let u: f64 = rng.random_range(f64::EPSILON..1.0);
-    let v: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-    (-2.0 * u.ln()).sqrt() * v.cos()
+    rng.sample(rand_distr::StandardNormal)
 }
 
 /// Whether the segment `from → to` passes through `b` (slab test in the box frame), ignoring the last 5 cm.

@@ -46,9 +46,7 @@ impl Default for OcclusionConfig {
 }
 
 fn gaussian(rng: &mut impl Rng) -> f64 {
-    let u: f64 = rng.random_range(f64::EPSILON..1.0);
-    let v: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-    (-2.0 * u.ln()).sqrt() * v.cos()
+    rng.sample(rand_distr::StandardNormal)
 }
 
 /// A degraded copy of `evidence` (see the module docs); `None` when too little would be left.
