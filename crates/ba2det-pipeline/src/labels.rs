@@ -39,6 +39,11 @@ pub fn label_file(dir: &Path, sequence: &str) -> PathBuf {
     dir.join("label_02").join(format!("{sequence}.txt"))
 }
 
+/// `DIR/provenance/SSSS.json`: where each label line came from (written beside the labels by the stages).
+pub fn provenance_file(dir: &Path, sequence: &str) -> PathBuf {
+    dir.join("provenance").join(format!("{sequence}.json"))
+}
+
 /// `DIR/heading/SSSS.json`.
 pub fn heading_file(dir: &Path, sequence: &str) -> PathBuf {
     dir.join("heading").join(format!("{sequence}.json"))

@@ -106,12 +106,12 @@ impl RunLayout {
 
     /// A label set's per-sequence label file: `DIR/label_02/SSSS.txt`.
     pub fn label_file(labels: &Path, sequence: &str) -> PathBuf {
-        labels.join("label_02").join(format!("{sequence}.txt"))
+        crate::labels::label_file(labels, sequence)
     }
 
     /// A label set's per-sequence provenance file: `DIR/provenance/SSSS.json`.
     pub fn provenance_file(labels: &Path, sequence: &str) -> PathBuf {
-        labels.join("provenance").join(format!("{sequence}.json"))
+        crate::labels::provenance_file(labels, sequence)
     }
 }
 

@@ -283,8 +283,8 @@ pub fn write_pseudo_labels(
 ) -> Result<PseudoOutputs, PipelineError> {
     let name = &result.provenance.sequence;
     let outputs = PseudoOutputs {
-        labels: out_dir.join("label_02").join(format!("{name}.txt")),
-        provenance: out_dir.join("provenance").join(format!("{name}.json")),
+        labels: crate::labels::label_file(out_dir, name),
+        provenance: crate::labels::provenance_file(out_dir, name),
         bev: out_dir.join("bev").join(format!("{name}.png")),
     };
     for path in [&outputs.labels, &outputs.provenance, &outputs.bev] {
