@@ -84,6 +84,25 @@ impl Box2d {
         }
     }
 
+    /// IoU with `other` after each edge of `self` within `tolerance_px` of `other`'s edge is moved onto it, and
+    /// each farther edge moved `tolerance_px` towards it: edge errors up to the tolerance cost nothing, larger
+    /// ones count only beyond it. `tolerance_px = 0` is [`Box2d::iou`]. Used to compare a projected 3D box with
+    /// an annotated or detected 2D box, whose edges are a few pixels loose or noisy.
+    pub fn iou_with_tolerance(&self, other: &Self, tolerance_px: f64) -> f64 {
+        let tolerance = tolerance_px.max(0.0);
+        let pull = |own: f64, target: f64| {
+            let error = own - target;
+            target + error.signum() * (error.abs() - tolerance).max(0.0)
+        };
+        let moved = Self::new(
+            pull(self.x1, other.x1),
+            pull(self.y1, other.y1),
+            pull(self.x2, other.x2),
+            pull(self.y2, other.y2),
+        );
+        moved.iou(other)
+    }
+
     /// This box clipped to an image of the given size (pixel-centre convention: `[0, width − 1]`), or `None`
     /// when nothing of it is inside.
     pub fn clipped(&self, width: u32, height: u32) -> Option<Self> {
@@ -139,6 +158,30 @@ mod tests {
             prop_assert!((ab - b.iou(&a)).abs() < 1e-12);
             prop_assert!((0.0..=1.0).contains(&ab));
             prop_assert!((a.iou(&a) - 1.0).abs() < 1e-12);
+        }
+
+        #[test]
+        fn tolerant_iou_is_the_iou_at_zero_grows_with_the_tolerance_and_forgives_small_edge_errors(
+            a in box_strategy(),
+            b in box_strategy(),
+            edges in proptest::array::uniform4(-5.0..5.0f64),
+        ) {
+            prop_assert!((a.iou_with_tolerance(&b, 0.0) - a.iou(&b)).abs() < 1e-12);
+            let mut last = a.iou(&b);
+            for tolerance in [1.0, 2.0, 5.0, 10.0, 50.0] {
+                let v = a.iou_with_tolerance(&b, tolerance);
+                prop_assert!((0.0..=1.0).contains(&v));
+                prop_assert!(v >= last - 1e-12, "{v} < {last} at {tolerance} px");
+                last = v;
+            }
+            // Every edge off by less than 5 px: a 5 px tolerance sees the same box.
+            let loose = Box2d::new(a.x1 + edges[0], a.y1 + edges[1], a.x2 + 10.0 + edges[2], a.y2 + 10.0 + edges[3]);
+            let noisy = Box2d::new(a.x1 + edges[0], a.y1 + edges[1], a.x2 + edges[2], a.y2 + edges[3]);
+            if noisy.width() > 0.0 && noisy.height() > 0.0 {
+                prop_assert!((noisy.iou_with_tolerance(&a, 5.0) - 1.0).abs() < 1e-12);
+            }
+            // Edges 10 ± 5 px off: a 5 px tolerance forgives half or more of each error, no tolerance none.
+            prop_assert!(loose.iou_with_tolerance(&a, 5.0) > loose.iou(&a));
         }
 
         #[test]

@@ -27,6 +27,10 @@ struct Args {
     /// Folder that receives the pseudo labels, their provenance and the bird's-eye views.
     #[arg(long, default_value = "/tmp/ba2det-pseudo-seq1")]
     out: PathBuf,
+    /// Edge tolerance of the 2D agreement, pixels (`AgreementConfig::edge_tolerance_px`); each object's
+    /// agreement is printed with it and without.
+    #[arg(long, default_value_t = 0.0)]
+    edge_tolerance: f64,
 }
 
 #[derive(Deserialize)]
@@ -47,7 +51,11 @@ struct FixtureBox {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let Args { estimate, out } = Args::parse();
+    let Args {
+        estimate,
+        out,
+        edge_tolerance,
+    } = Args::parse();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let data = root.join("../shared/data/kitti-odometry-seq1");
     if !data.is_dir() {
@@ -103,12 +111,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         start.elapsed().as_secs_f64(),
         config.pose_mode
     );
-    let labels = pseudo_label(
-        "kitti-odometry-seq1",
-        reconstruction,
-        &frames,
-        &PseudoConfig::default(),
-    )?;
+    let mut pseudo = PseudoConfig::default();
+    pseudo.boxfit.agreement.edge_tolerance_px = edge_tolerance;
+    let labels = pseudo_label("kitti-odometry-seq1", reconstruction, &frames, &pseudo)?;
     let outputs = write_pseudo_labels(&out, reconstruction, &labels, None)?;
     for o in &labels.provenance.objects {
         println!(
@@ -121,6 +126,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             o.observed,
             o.box_in_world
         );
+        if let Some(b) = &o.box_in_world {
+            // The hand-drawn boxes of the object's label tracks (the frame index is the reconstruction's).
+            let annotated: Vec<(usize, Box2d)> = frames
+                .iter()
+                .enumerate()
+                .flat_map(|(i, f)| {
+                    f.labels
+                        .iter()
+                        .filter(|l| o.label_track_ids.contains(&l.track_id))
+                        .map(move |l| (i, l.object.bbox))
+                })
+                .collect();
+            let agreement = |tolerance: f64| {
+                let config = ba2det_geom::boxfit::AgreementConfig {
+                    edge_tolerance_px: tolerance,
+                    ..pseudo.boxfit.agreement.clone()
+                };
+                ba2det_geom::boxfit::box_agreement(b, reconstruction, annotated.clone(), &config)
+                    .trimmed_mean_iou
+                    .map(|v| (v * 1000.0).round() / 1000.0)
+            };
+            println!(
+                "  agreement with the hand-drawn boxes (trimmed mean IoU): {:?} plain, {:?} at {edge_tolerance} px tolerance",
+                agreement(0.0),
+                agreement(edge_tolerance)
+            );
+        }
     }
     println!(
         "wrote {:?}, {:?}, {:?}",

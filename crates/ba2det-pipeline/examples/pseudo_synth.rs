@@ -15,7 +15,9 @@
 //! gate on the 2D agreement, 0 off), `--min-span DEG --min-points N --min-extent F` (the other completeness
 //! criteria), `--dump-corners FRAME` (a PNG of the live tracks); `--diag` prints every object and moving track,
 //! `--diag-track ID` (with `--diag`) the per-box stage-1 figures and cluster points of one label track. `--help`
-//! lists them all.
+//! lists them all. Real 2D boxes: `--dilate-px D` grows every 2D box by D px per side, `--jitter-px S` moves each
+//! edge by a normal draw of S px (both before reconstruction and labelling), `--edge-tolerance PX` sets the
+//! agreement's edge tolerance (`AgreementConfig::edge_tolerance_px`).
 
 use std::path::PathBuf;
 
@@ -32,6 +34,17 @@ use clap::Parser;
 /// Pseudo-label quality on rendered synthetic videos, scored against their hidden 3D labels.
 #[derive(Parser)]
 struct Args {
+    /// Grows every 2D box by this many pixels on each side (clipped to the image) before reconstruction and
+    /// labelling: annotated or detected boxes are looser than a projection.
+    #[arg(long, default_value_t = 0.0)]
+    dilate_px: f64,
+    /// Moves each edge of every 2D box by a normal draw of this standard deviation, pixels (seeded by the video's
+    /// seed), after `--dilate-px`.
+    #[arg(long, default_value_t = 0.0)]
+    jitter_px: f64,
+    /// Edge tolerance of the 2D agreement (`AgreementConfig::edge_tolerance_px`).
+    #[arg(long)]
+    edge_tolerance: Option<f64>,
     /// Seeds of the synthetic videos, one video each (none: 201 202 203).
     seeds: Vec<u64>,
     /// Frames rendered per video.
@@ -121,7 +134,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             &mut |_| {},
         )?;
         let render_s = start.elapsed().as_secs_f64();
-        let input = open_sequences(&data, None)?.remove(0);
+        let mut input = open_sequences(&data, None)?.remove(0);
+        let mut sequence = TrackingDataset::open(&data)?.load_sequence(&input.name)?;
+        // The hidden truth keeps the rendered 2D boxes.
+        let truth_labels = sequence.labels.clone();
+        if args.dilate_px != 0.0 || args.jitter_px != 0.0 {
+            perturb_boxes(&mut input, &mut sequence, args.dilate_px, args.jitter_px, seed)?;
+        }
         let mut sfm = SfmConfig {
             pose_mode: PoseMode::Given,
             ..SfmConfig::default()
@@ -157,7 +176,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .map(|g| (g.normal.into_inner(), g.offset)),
             result.stats.reprojection_rmse_px
         );
-        let sequence = TrackingDataset::open(&data)?.load_sequence(&input.name)?;
+        println!(
+            "  ground: {} frames gave road candidates, camera height over the road plane fitted in the camera frame {:?}, {} ground points",
+            result.stats.ground_fits, result.stats.frame_height_median, result.stats.ground_points
+        );
         let labels = frame_labels(&sequence);
         let start = std::time::Instant::now();
         let mut base = PseudoConfig::default();
@@ -173,6 +195,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         if let Some(v) = args.keep_above {
             base.boxfit.refine.keep_above = v;
+        }
+        if let Some(v) = args.edge_tolerance {
+            base.boxfit.agreement.edge_tolerance_px = v;
         }
         if let Some(v) = args.min_gain {
             base.boxfit.refine.min_gain = v;
@@ -199,7 +224,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // Keyed by seed and sequence, so that the frames of every seed can also be pooled.
         let key_name = format!("{seed}/{}", sequence.name);
         let mut gt: Frames<GtObject> = Frames::new();
-        for l in &sequence.labels {
+        for l in &truth_labels {
             gt.entry(FrameKey::new(&key_name, l.frame))
                 .or_default()
                 .push(GtObject {
@@ -262,6 +287,62 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             a.recall[0].recall,
             a.recall[0].precision
         );
+    }
+    Ok(())
+}
+
+/// Makes the rendered 2D boxes look like annotated or detected ones: each box grows by `dilate_px` per side and
+/// each edge moves by a normal draw of standard deviation `jitter_px` (a generator seeded by `seed`), clipped to
+/// the image. The labels and the reconstruction's input get the same boxes (the input's boxes of a frame are its
+/// labels in file order).
+fn perturb_boxes(
+    input: &mut ba2det_pipeline::reconstruct::SequenceInput,
+    sequence: &mut ba2det_data::kitti::dataset::Sequence,
+    dilate_px: f64,
+    jitter_px: f64,
+    seed: u64,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6a17_7e55);
+    let noise = Normal::new(0.0, jitter_px.max(0.0))?;
+    let (width, height) = (
+        f64::from(input.camera.width) - 1.0,
+        f64::from(input.camera.height) - 1.0,
+    );
+    for label in &mut sequence.labels {
+        let b = &mut label.object.bbox;
+        let mut edge = |v: f64, grow: f64, limit: f64| (v + grow + noise.sample(&mut rng)).clamp(0.0, limit);
+        let (x1, y1) = (edge(b.x1, -dilate_px, width), edge(b.y1, -dilate_px, height));
+        let (x2, y2) = (edge(b.x2, dilate_px, width), edge(b.y2, dilate_px, height));
+        // Keep at least a pixel of width and height.
+        *b = ba2det_geom::Box2d::new(
+            x1.min(x2 - 1.0),
+            y1.min(y2 - 1.0),
+            x2.max(x1 + 1.0),
+            y2.max(y1 + 1.0),
+        );
+    }
+    if sequence.frames.len() != input.boxes.len() {
+        return Err(format!(
+            "{} frames of labels but {} frames of reconstruction input",
+            sequence.frames.len(),
+            input.boxes.len()
+        )
+        .into());
+    }
+    for (boxes, frame) in input.boxes.iter_mut().zip(&sequence.frames) {
+        let labels = sequence.labels_in_frame(frame.index);
+        if labels.len() != boxes.len() {
+            return Err(format!(
+                "frame {}: {} labels but {} boxes",
+                frame.index,
+                labels.len(),
+                boxes.len()
+            )
+            .into());
+        }
+        *boxes = labels.iter().map(|l| l.object.bbox).collect();
     }
     Ok(())
 }

@@ -28,6 +28,12 @@ pub struct AgreementConfig {
     /// the synthetic renderer: 0.966 / 0.936 (its cars are rounder than their boxes). Measured with
     /// `cargo run --release -p ba2det-pipeline --example box_projection_bias -- DATA_ROOT`.
     pub silhouette_scale: [f64; 2],
+    /// Edge errors up to this many pixels between the (scaled) projection and the 2D box cost nothing in the
+    /// verdict of [`box_agreement`] ([`crate::Box2d::iou_with_tolerance`]): annotated and detected boxes are
+    /// looser and noisier than the projection of a 3D box, and at 20–40 px wide a 5 px error alone would take a
+    /// good fit below the completeness gate. [`refine_to_boxes`] still searches on the plain IoU. 0: the plain
+    /// IoU (projected synthetic boxes).
+    pub edge_tolerance_px: f64,
 }
 
 impl Default for AgreementConfig {
@@ -39,6 +45,7 @@ impl Default for AgreementConfig {
             min_frames: 3,
             trim_fraction: 0.25,
             silhouette_scale: [1.0, 1.0],
+            edge_tolerance_px: 0.0,
         }
     }
 }
@@ -69,6 +76,11 @@ impl AgreementConfig {
                 "agreement silhouette_scale height (in (0, 2])",
                 self.silhouette_scale[1],
                 self.silhouette_scale[1] > 0.0 && self.silhouette_scale[1] <= 2.0,
+            ),
+            (
+                "agreement edge_tolerance_px (in [0, 50])",
+                self.edge_tolerance_px,
+                (0.0..=50.0).contains(&self.edge_tolerance_px),
             ),
         ];
         first_invalid(&checks)
@@ -215,6 +227,7 @@ struct ScoredFrames<'a> {
     reconstruction: &'a Reconstruction,
     frames: Vec<(CameraFromCamera, Box2d)>,
     silhouette_scale: [f64; 2],
+    edge_tolerance_px: f64,
 }
 
 impl<'a> ScoredFrames<'a> {
@@ -236,6 +249,7 @@ impl<'a> ScoredFrames<'a> {
             reconstruction,
             frames,
             silhouette_scale: config.silhouette_scale,
+            edge_tolerance_px: config.edge_tolerance_px,
         }
     }
 
@@ -253,7 +267,8 @@ impl<'a> ScoredFrames<'a> {
                     .map_or(0.0, |p| {
                         let c = p.center();
                         let (hw, hh) = (0.5 * sx * p.width(), 0.5 * sy * p.height());
-                        Box2d::new(c.x - hw, c.y - hh, c.x + hw, c.y + hh).iou(annotated)
+                        Box2d::new(c.x - hw, c.y - hh, c.x + hw, c.y + hh)
+                            .iou_with_tolerance(annotated, self.edge_tolerance_px)
                     })
             })
             .collect();
@@ -294,7 +309,13 @@ pub fn refine_to_boxes(
     agreement: &AgreementConfig,
     config: &RefineConfig,
 ) -> Option<(Box3d, f64)> {
-    let scored = ScoredFrames::new(reconstruction, boxes, agreement);
+    // The search compares candidate boxes by the plain IoU: within an edge tolerance the objective is flat, and
+    // a face moving along the viewing rays (metres for a pixel) would slide there for free.
+    let plain = AgreementConfig {
+        edge_tolerance_px: 0.0,
+        ..agreement.clone()
+    };
+    let scored = ScoredFrames::new(reconstruction, boxes, &plain);
     if scored.frames.len() < agreement.min_frames.max(1) {
         return None;
     }
@@ -466,6 +487,48 @@ mod tests {
             ..RefineConfig::default()
         };
         assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn with_an_edge_tolerance_loose_2d_boxes_still_agree_with_the_true_box_and_a_shifted_one_does_not() {
+        let (reconstruction, car) = drive_past();
+        // Annotated boxes 5 px looser on every side than the projection, as an annotator draws them.
+        let loose: Vec<(usize, Box2d)> = annotate(&reconstruction, &car)
+            .into_iter()
+            .map(|(f, b)| (f, Box2d::new(b.x1 - 5.0, b.y1 - 5.0, b.x2 + 5.0, b.y2 + 5.0)))
+            .collect();
+        let strict = AgreementConfig::default();
+        let tolerant = AgreementConfig {
+            edge_tolerance_px: 5.0,
+            ..AgreementConfig::default()
+        };
+        let agreement = |b: &Box3d, config: &AgreementConfig| {
+            box_agreement(b, &reconstruction, loose.clone(), config)
+                .trimmed_mean_iou
+                .unwrap()
+        };
+        let (plain, forgiving) = (agreement(&car, &strict), agreement(&car, &tolerant));
+        assert!(
+            plain < 0.95,
+            "no tolerance: the loose boxes cost agreement ({plain:.3})"
+        );
+        assert!(forgiving > 0.999, "5 px tolerance: {forgiving:.3}");
+        let shifted = Box3d {
+            bottom_center: car.bottom_center - car.heading() * 1.5,
+            ..car
+        };
+        let off = agreement(&shifted, &tolerant);
+        assert!(off < forgiving - 0.1, "shifted {off:.3} vs true {forgiving:.3}");
+        let bad = AgreementConfig {
+            edge_tolerance_px: -1.0,
+            ..AgreementConfig::default()
+        };
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("edge_tolerance_px")
+        );
     }
 
     #[test]

@@ -28,6 +28,10 @@ pub struct LbaConfig {
     pub min_score: f64,
     /// A 2D label takes a track's 3D box when their 2D boxes overlap at least this much (IoU). Default 0.5.
     pub gate_iou: f64,
+    /// Edge errors up to this many pixels between a candidate's 2D box and the label's cost nothing in the gate's
+    /// IoU ([`ba2det_geom::Box2d::iou_with_tolerance`]): annotated or detected 2D boxes are looser and noisier
+    /// than projections. Default 0 (the plain IoU).
+    pub gate_edge_tolerance_px: f64,
     /// Tracks with fewer matched frames are not refined by local BA (their detector boxes are still gated,
     /// heading modulo π). Default 3.
     pub min_track_frames: usize,
@@ -50,6 +54,7 @@ impl Default for LbaConfig {
             keypoints: KeypointConfig::default(),
             min_score: 0.5,
             gate_iou: 0.5,
+            gate_edge_tolerance_px: 0.0,
             min_track_frames: 3,
             max_depth: 75.0,
             drop_last_m: 1.0,

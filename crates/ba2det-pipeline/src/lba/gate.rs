@@ -25,16 +25,21 @@ pub struct GateCandidate {
 }
 
 impl GateCandidate {
-    /// Overlap with a label's 2D box: the larger IoU of the detected and the projected 2D box.
-    pub fn iou(&self, label: &Box2d) -> f64 {
-        let projected = self.projected.map_or(0.0, |p| p.iou(label));
-        self.bbox.iou(label).max(projected)
+    /// Overlap with a label's 2D box: the larger IoU of the detected and the projected 2D box, edge errors up to
+    /// `edge_tolerance_px` forgiven ([`Box2d::iou_with_tolerance`]; 0: the plain IoU).
+    pub fn iou(&self, label: &Box2d, edge_tolerance_px: f64) -> f64 {
+        let projected = self
+            .projected
+            .map_or(0.0, |p| p.iou_with_tolerance(label, edge_tolerance_px));
+        self.bbox
+            .iou_with_tolerance(label, edge_tolerance_px)
+            .max(projected)
     }
 }
 
 /// Gives every 2D label line of `sequence` the 3D box of the best-overlapping candidate of its frame (IoU ≥
-/// `gate_iou`, same class, one-to-one per frame, greedily by decreasing IoU). `candidates[i]` belong to
-/// `sequence.frames[i]`.
+/// `gate_iou` with edge errors up to `edge_tolerance_px` forgiven, same class, one-to-one per frame, greedily by
+/// decreasing IoU). `candidates[i]` belong to `sequence.frames[i]`.
 ///
 /// Every output line keeps the label's class, 2D box, truncation, occlusion and track id; unmatched labels and
 /// DontCare regions are 2D-only (KITTI's unknown 3D fields). No 3D field of the given labels is read. Returns the
@@ -44,6 +49,7 @@ pub fn gate_labels(
     sequence: &Sequence,
     candidates: &[Vec<GateCandidate>],
     gate_iou: f64,
+    edge_tolerance_px: f64,
 ) -> (Vec<TrackedObject>, BTreeSet<i64>) {
     let position: HashMap<u32, usize> = sequence
         .frames
@@ -69,7 +75,7 @@ pub fn gate_labels(
                 if candidate.class != label.class {
                     continue;
                 }
-                let iou = candidate.iou(&label.bbox);
+                let iou = candidate.iou(&label.bbox, edge_tolerance_px);
                 if iou >= gate_iou {
                     pairs.push((iou, line, c));
                 }

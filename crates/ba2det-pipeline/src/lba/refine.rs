@@ -157,7 +157,12 @@ pub fn refine_with_features(
         );
     }
     let candidates = track_candidates(&tracks, sequence.frames.len(), &sequence.camera);
-    let (labels, modulo_pi_tracks) = gate_labels(sequence, &candidates, config.gate_iou);
+    let (labels, modulo_pi_tracks) = gate_labels(
+        sequence,
+        &candidates,
+        config.gate_iou,
+        config.gate_edge_tolerance_px,
+    );
     Ok(RefinedSequence {
         labels,
         modulo_pi_tracks,
@@ -468,5 +473,10 @@ pub fn gate_detections(
                 .collect()
         })
         .collect();
-    gate_labels(sequence, &candidates, config.gate_iou)
+    gate_labels(
+        sequence,
+        &candidates,
+        config.gate_iou,
+        config.gate_edge_tolerance_px,
+    )
 }

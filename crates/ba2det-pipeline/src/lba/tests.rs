@@ -302,7 +302,7 @@ fn gating_is_one_to_one_per_frame_and_by_best_iou() {
         modulo_pi: false,
     };
     // One candidate overlapping both labels (IoU 1 and 0.82): only the better label takes it.
-    let (labels, _) = gate_labels(&seq, &[vec![candidate(100.0, ObjectClass::Car, 10.0)]], 0.5);
+    let (labels, _) = gate_labels(&seq, &[vec![candidate(100.0, ObjectClass::Car, 10.0)]], 0.5, 0.0);
     assert_eq!(labels[0].object.location.z, 10.0);
     assert!(
         !labels[1].object.has_3d(),
@@ -314,7 +314,7 @@ fn gating_is_one_to_one_per_frame_and_by_best_iou() {
         candidate(111.0, ObjectClass::Car, 20.0),
         candidate(101.0, ObjectClass::Car, 10.0),
     ];
-    let (labels, modulo) = gate_labels(&seq, &[two], 0.5);
+    let (labels, modulo) = gate_labels(&seq, &[two], 0.5, 0.0);
     assert_eq!(
         (labels[0].object.location.z, labels[1].object.location.z),
         (10.0, 20.0)
@@ -325,12 +325,41 @@ fn gating_is_one_to_one_per_frame_and_by_best_iou() {
         &seq,
         &[vec![candidate(100.0, ObjectClass::Pedestrian, 10.0)]],
         0.5,
+        0.0,
     );
     assert!(labels.iter().all(|l| !l.object.has_3d()));
-    let (labels, _) = gate_labels(&seq, &[vec![candidate(160.0, ObjectClass::Car, 10.0)]], 0.5);
+    let (labels, _) = gate_labels(&seq, &[vec![candidate(160.0, ObjectClass::Car, 10.0)]], 0.5, 0.0);
     assert!(
         labels.iter().all(|l| !l.object.has_3d()),
         "IoU 0.25 must not gate"
+    );
+}
+
+#[test]
+fn an_edge_tolerance_lets_a_small_loosely_annotated_box_take_its_detection() {
+    // A far car, 30 × 20 px; the annotator drew its box 6 px loose on every side: IoU 600 / 1344 ≈ 0.45.
+    let label = TrackedObject {
+        frame: 0,
+        track_id: 1,
+        object: KittiObject::new_2d(ObjectClass::Car, Box2d::new(94.0, 94.0, 136.0, 126.0)),
+    };
+    let seq = sequence(1, vec![label], vec![world_from_camera(0)]);
+    let detection = GateCandidate {
+        class: ObjectClass::Car,
+        bbox: Box2d::new(100.0, 100.0, 130.0, 120.0),
+        projected: None,
+        box_in_camera: Box3d::new(Point3::new(0.0, 1.65, 40.0), Dimensions::new(1.5, 1.7, 4.2), 0.0),
+        modulo_pi: false,
+    };
+    let (strict, _) = gate_labels(&seq, &[vec![detection.clone()]], 0.5, 0.0);
+    assert!(
+        !strict[0].object.has_3d(),
+        "IoU 0.45 must not gate without tolerance"
+    );
+    let (tolerant, _) = gate_labels(&seq, &[vec![detection]], 0.5, 5.0);
+    assert_eq!(
+        tolerant[0].object.location.z, 40.0,
+        "5 px of the 6 forgiven: IoU 0.86"
     );
 }
 
