@@ -1,9 +1,37 @@
 //! `ba2det-cli synth`: generate the synthetic driving-video dataset and its overview picture.
+//!
+//! ```text
+//! ba2det-cli synth --out data/synth                              # urban street, 8–15 m/s (the default)
+//! ba2det-cli synth --out data/jam --scene traffic-jam --seed 2   # stop-and-go queues, boxes cover ≥ 40 %
+//! ```
 
 use std::path::PathBuf;
 
 use anyhow::Context;
-use ba2det_data::synth::{self, SequenceGenerator, SynthConfig};
+use ba2det_data::synth::{self, SceneKind, SequenceGenerator, SynthConfig};
+
+/// The street scene to generate.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SceneArg {
+    /// A curving urban street driven at 8–15 m/s: parked cars on both kerbs, oncoming and overtaking traffic,
+    /// sometimes a leader ahead.
+    #[default]
+    Urban,
+    /// Stop-and-go traffic: bumper-to-bumper queues in all four lanes, vans and trucks beside and ahead (the 2D
+    /// boxes cover about half of each frame), the same-direction queues within ±2 m/s of the ego car, the
+    /// oncoming ones crawling (≤ 3 m/s), some parked cars, and the ego car stopping and going at 0–8 m/s with
+    /// at least one standstill.
+    TrafficJam,
+}
+
+impl From<SceneArg> for SceneKind {
+    fn from(scene: SceneArg) -> Self {
+        match scene {
+            SceneArg::Urban => SceneKind::Urban,
+            SceneArg::TrafficJam => SceneKind::TrafficJam,
+        }
+    }
+}
 
 /// Arguments of `ba2det-cli synth`.
 #[derive(clap::Args, Debug)]
@@ -14,6 +42,9 @@ pub struct Args {
     /// Seed of every random choice; the same seed gives byte-identical files.
     #[arg(long, default_value_t = SynthConfig::default().seed)]
     pub seed: u64,
+    /// The street scene.
+    #[arg(long, value_enum, default_value_t = SceneArg::Urban)]
+    pub scene: SceneArg,
     /// Number of ordinary driving sequences.
     #[arg(long, default_value_t = SynthConfig::default().sequences)]
     pub sequences: usize,
@@ -23,7 +54,8 @@ pub struct Args {
     /// Image scale: 1.0 is 1242×375 with f ≈ 721 px; intrinsics scale with the image.
     #[arg(long, default_value_t = SynthConfig::default().scale)]
     pub scale: f64,
-    /// Add one more sequence in which the ego car stops for about a third of the frames (no ego-motion).
+    /// Add one more sequence in which the ego car stops for about a third of the frames (no ego-motion; in the
+    /// traffic jam, one more stop-and-go sequence).
     #[arg(long, default_value_t = false)]
     pub stop_sequence: bool,
     /// Do not write `overview.png`.
@@ -38,6 +70,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = SynthConfig {
         seed: args.seed,
+        scene: args.scene.into(),
         sequences: args.sequences,
         frames: args.frames,
         scale: args.scale,
@@ -54,12 +87,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     for s in &summary.sequences {
         println!(
-            "sequence {}: {} frames, {} labels, {} tracks ({} moving){}",
+            "sequence {}: {} frames, {} labels, {} tracks ({} moving), 2D boxes cover {:.1} % of a frame{}",
             s.name,
             s.frames,
             s.labels,
             s.tracks,
             s.moving_tracks,
+            100.0 * s.box_coverage,
             if s.stop { ", ego stops" } else { "" }
         );
     }

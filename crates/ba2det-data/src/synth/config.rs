@@ -16,6 +16,36 @@ pub const KITTI_WIDTH: u32 = ba2det_geom::KITTI_WIDTH;
 /// Full-size image height, pixels.
 pub const KITTI_HEIGHT: u32 = ba2det_geom::KITTI_HEIGHT;
 
+/// Which street scene the generator builds: road layout, traffic and the ego car's speed profile.
+///
+/// Written in `synth.json` and TOML as `"urban"` or `"traffic_jam"` (`"traffic-jam"` is read as well); a
+/// `synth.json` without the field is an urban dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneKind {
+    /// A curving urban street driven at `min_speed`–`max_speed` (8–15 m/s by default): parked cars on both
+    /// kerbs, oncoming and overtaking traffic at its own speeds, sometimes a leader ahead. The default.
+    #[default]
+    Urban,
+    /// Dense stop-and-go traffic on the same street: bumper-to-bumper queues in all four lanes, vans and trucks
+    /// beside and ahead of the ego car, the same-direction queues moving with the ego car (within ±2 m/s),
+    /// the oncoming queues crawling (at most 3 m/s), some parked cars at the kerbs, and the ego car stopping and
+    /// going between 0 and 8 m/s with at least one standstill. `min_speed`, `max_speed`, `traffic_gap`,
+    /// `parked_density` and `stop_sequence`'s braking apply to the urban scene only (see the `synth` module
+    /// docs for the figures).
+    #[serde(alias = "traffic-jam")]
+    TrafficJam,
+}
+
+impl std::fmt::Display for SceneKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Urban => "urban",
+            Self::TrafficJam => "traffic_jam",
+        })
+    }
+}
+
 /// Everything that determines a synthetic dataset. The same config (seed included) gives byte-identical files.
 ///
 /// Written as `synth.json` in the dataset root. Unknown fields are rejected so that typos do not pass silently.
@@ -24,6 +54,8 @@ pub const KITTI_HEIGHT: u32 = ba2det_geom::KITTI_HEIGHT;
 pub struct SynthConfig {
     /// Seed of every random choice (scene layout, textures, traffic, sensor noise).
     pub seed: u64,
+    /// The street scene (urban traffic, or a traffic jam).
+    pub scene: SceneKind,
     /// Number of ordinary driving sequences.
     pub sequences: usize,
     /// Frames per sequence.
@@ -33,19 +65,20 @@ pub struct SynthConfig {
     /// Frame rate, frames per second (KITTI: 10).
     pub fps: f64,
     /// Add one more sequence, after the ordinary ones, in which the ego car brakes to a standstill for about a
-    /// third of the frames (no ego-motion: the degenerate case for structure-from-motion).
+    /// third of the frames (no ego-motion: the degenerate case for structure-from-motion). In the traffic-jam
+    /// scene, where every sequence stops and goes, the extra sequence is one more of those.
     pub stop_sequence: bool,
     /// Camera height above the road, metres (KITTI: 1.65).
     pub camera_height: f64,
-    /// Lowest ego speed between stops, m/s.
+    /// Lowest ego speed between stops, m/s (urban scene).
     pub min_speed: f64,
-    /// Highest ego speed, m/s.
+    /// Highest ego speed, m/s (urban scene).
     pub max_speed: f64,
     /// Largest road curvature, 1/m (1/90: curves of at least 90 m radius).
     pub max_curvature: f64,
-    /// Fraction of the parking strips that hold parked vehicles, 0–1.
+    /// Fraction of the parking strips that hold parked vehicles, 0–1 (urban scene).
     pub parked_density: f64,
-    /// Mean gap between moving vehicles in one lane, metres (smaller: denser traffic).
+    /// Mean gap between moving vehicles in one lane, metres (smaller: denser traffic; urban scene).
     pub traffic_gap: f64,
     /// Farthest depth drawn, metres.
     pub view_distance: f64,
@@ -62,6 +95,7 @@ impl Default for SynthConfig {
     fn default() -> Self {
         Self {
             seed: 1,
+            scene: SceneKind::Urban,
             sequences: 1,
             frames: 100,
             scale: 1.0,
@@ -194,6 +228,19 @@ mod tests {
         let partial: SynthConfig = serde_json::from_str(r#"{"seed": 7}"#).unwrap();
         assert_eq!(partial.seed, 7);
         assert_eq!(partial.frames, c.frames);
+        assert_eq!(partial.scene, SceneKind::Urban);
+        for spelling in ["traffic_jam", "traffic-jam"] {
+            let jam: SynthConfig = serde_json::from_str(&format!(r#"{{"scene": "{spelling}"}}"#)).unwrap();
+            assert_eq!(jam.scene, SceneKind::TrafficJam);
+        }
+        let jam = SynthConfig {
+            scene: SceneKind::TrafficJam,
+            ..c
+        };
+        let json = serde_json::to_string(&jam).unwrap();
+        assert!(json.contains(r#""scene":"traffic_jam""#), "{json}");
+        assert_eq!(jam.scene.to_string(), "traffic_jam");
+        assert!(serde_json::from_str::<SynthConfig>(r#"{"scene": "jam"}"#).is_err());
     }
 
     #[test]

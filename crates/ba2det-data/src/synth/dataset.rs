@@ -55,6 +55,9 @@ pub struct SequenceSummary {
     pub moving_tracks: usize,
     /// Whether this is the stop sequence.
     pub stop: bool,
+    /// Mean over the frames of the share of the image covered by the union of the 2D boxes
+    /// ([`RenderedFrame::box_coverage`](super::RenderedFrame::box_coverage)).
+    pub box_coverage: f64,
 }
 
 /// What [`generate_dataset`] wrote, and how fast.
@@ -178,6 +181,7 @@ pub fn generate_dataset(
         let name = generator.name();
         let image_dir = root.join("image_02").join(&name);
         let mut labels = Vec::new();
+        let mut coverage = 0.0;
         let mut frame = 0;
         while frame < generator.frames() {
             let end = (frame + BATCH).min(generator.frames());
@@ -187,12 +191,13 @@ pub fn generate_dataset(
                     let rendered = generator.render_frame(i)?;
                     let path = image_dir.join(format!("{i:06}.png"));
                     let png = encode_png(&rendered.image, &path)?;
-                    Ok((path, png, rendered.tracked_objects()))
+                    Ok((path, png, rendered.tracked_objects(), rendered.box_coverage()))
                 })
                 .collect();
             for item in batch {
-                let (path, png, objects) = item?;
+                let (path, png, objects, covered) = item?;
                 write_atomic(&path, &png)?;
+                coverage += covered;
                 labels.extend(objects);
             }
             frames_done += end - frame;
@@ -230,6 +235,7 @@ pub fn generate_dataset(
             tracks: meta.tracks.len(),
             moving_tracks: meta.tracks.iter().filter(|t| t.moving).count(),
             stop: config.is_stop_sequence(index),
+            box_coverage: coverage / generator.frames().max(1) as f64,
         });
     }
     Ok(DatasetSummary {

@@ -122,6 +122,26 @@ impl RenderedFrame {
         }
     }
 
+    /// The share of the image covered by the union of the labelled objects' 2D boxes, in `[0, 1]` (how much of
+    /// the view a 2D detector's boxes would mask).
+    pub fn box_coverage(&self) -> f64 {
+        let (w, h) = (self.image.width() as usize, self.image.height() as usize);
+        if w == 0 || h == 0 {
+            return 0.0;
+        }
+        let mut covered = vec![false; w * h];
+        for o in &self.objects {
+            let b = o.box2d;
+            // Inclusive pixel indices, clamped to the image.
+            let (x1, x2) = (b.x1.max(0.0) as usize, (b.x2.max(0.0) as usize).min(w - 1));
+            let (y1, y2) = (b.y1.max(0.0) as usize, (b.y2.max(0.0) as usize).min(h - 1));
+            for y in y1..=y2 {
+                covered[y * w + x1..=y * w + x2].fill(true);
+            }
+        }
+        covered.iter().filter(|&&c| c).count() as f64 / (w * h) as f64
+    }
+
     /// The KITTI tracking labels of this frame.
     pub fn tracked_objects(&self) -> Vec<TrackedObject> {
         self.objects

@@ -1,7 +1,8 @@
 //! The scene of one sequence: road, static street furniture, vehicles with their motion, and the ego trajectory.
 //!
 //! Everything is drawn from one ChaCha8 stream per sequence, in a fixed order, so a sequence depends only on the
-//! config and its index.
+//! config and its index. The [`SceneKind`] selects the ego speed profile and the traffic (the urban traffic
+//! here, the traffic jam in `jam`); the road and the street furniture are built the same way for both.
 
 use ba2det_geom::Dimensions;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
@@ -10,11 +11,13 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::kitti::ObjectClass;
 
-use super::config::SynthConfig;
+use super::config::{SceneKind, SynthConfig};
+use super::jam;
 use super::mesh::{Material, Mesh};
 use super::raster::Light;
 use super::road::{KERB, KERB_HEIGHT, LANE, PARKING_CENTER, Road};
 use super::texture::{TextureSet, tex};
+use super::timeline::Timeline;
 use super::vehicle::{VehicleModel, build_model, sample_class, sample_dimensions};
 
 /// Length of road per static-scene chunk (the unit of view culling), metres.
@@ -57,6 +60,16 @@ pub(crate) enum Motion {
         wavelength: f64,
         phase: f64,
     },
+    /// Queued in a lane: at arc length `s0 ± profile(t + lag)` (`−` when `reversed`: oncoming), where
+    /// `profile` indexes [`Scene::profiles`] (0: the ego car's); `moving`: whether it moves within the sequence.
+    Queue {
+        profile: usize,
+        lag: f64,
+        s0: f64,
+        lateral: f64,
+        reversed: bool,
+        moving: bool,
+    },
 }
 
 /// One vehicle of the scene.
@@ -75,7 +88,11 @@ pub(crate) struct Vehicle {
 impl Vehicle {
     /// Whether the vehicle moves during the sequence.
     pub(crate) fn moving(&self) -> bool {
-        !matches!(self.motion, Motion::Parked { .. })
+        match self.motion {
+            Motion::Parked { .. } => false,
+            Motion::Queue { moving, .. } => moving,
+            Motion::Lane { .. } | Motion::Leader { .. } => true,
+        }
     }
 }
 
@@ -142,6 +159,8 @@ pub(crate) struct Scene {
     pub textures: TextureSet,
     /// Seed of the per-pixel sensor noise.
     pub noise_seed: u32,
+    /// Speed profiles of the queues ([`Motion::Queue`]); empty in the urban scene.
+    pub profiles: Vec<Timeline>,
     /// Frame rate.
     pub fps: f64,
 }
@@ -191,16 +210,29 @@ impl Scene {
         let stop = config.is_stop_sequence(index);
         let dt = 1.0 / config.fps;
 
-        // Ego trajectory: integrate the speed (trapezoidal), frame 0 at s = 0.
-        let speeds = speed_profile(&mut rng, config, stop);
-        let mut s = Vec::with_capacity(config.frames);
-        let mut pos = 0.0;
-        for i in 0..config.frames {
-            if i > 0 {
-                pos += 0.5 * (speeds[i - 1] + speeds[i]) * dt;
+        // Ego trajectory, frame 0 at s = 0. Urban: integrate the speed (trapezoidal); traffic jam: the
+        // stop-and-go profile that the same-direction queues follow too.
+        let mut profiles = Vec::new();
+        let s = match config.scene {
+            SceneKind::Urban => {
+                let speeds = speed_profile(&mut rng, config, stop);
+                let mut s = Vec::with_capacity(config.frames);
+                let mut pos = 0.0;
+                for i in 0..config.frames {
+                    if i > 0 {
+                        pos += 0.5 * (speeds[i - 1] + speeds[i]) * dt;
+                    }
+                    s.push(pos);
+                }
+                s
             }
-            s.push(pos);
-        }
+            SceneKind::TrafficJam => {
+                let ego = jam::ego_timeline(&mut rng, config);
+                let s = (0..config.frames).map(|i| ego.s_at(i as f64 * dt)).collect();
+                profiles.push(ego);
+                s
+            }
+        };
         let ego = Ego {
             s,
             amplitude: rng.random_range(0.05..0.2),
@@ -245,7 +277,10 @@ impl Scene {
         let s_lo = -30.0;
         let s_hi = s_end + config.view_distance + 10.0;
         let chunks = build_static(&road, &mut rng, s_lo, s_hi);
-        let vehicles = build_vehicles(&ego, &mut rng, config, s_lo, s_hi);
+        let vehicles = match config.scene {
+            SceneKind::Urban => build_vehicles(&ego, &mut rng, config, s_lo, s_hi),
+            SceneKind::TrafficJam => jam::build_vehicles(&ego, &mut rng, config, &mut profiles, s_lo, s_hi),
+        };
         Self {
             road,
             chunks,
@@ -255,6 +290,7 @@ impl Scene {
             exposure,
             textures,
             noise_seed,
+            profiles,
             fps: config.fps,
         }
     }
@@ -305,6 +341,18 @@ impl Scene {
                 let ego = self.ego.s[i.min(self.ego.s.len().saturating_sub(1))];
                 let s = ego + gap + swing * (std::f64::consts::TAU * ego / wavelength + phase).sin();
                 self.road.road_from_object(s, EGO_LANE, false, 0.0)
+            }
+            Motion::Queue {
+                profile,
+                lag,
+                s0,
+                lateral,
+                reversed,
+                ..
+            } => {
+                let driven = self.profiles.get(profile).map_or(0.0, |p| p.s_at(t + lag));
+                let s = s0 + if reversed { -driven } else { driven };
+                self.road.road_from_object(s, lateral, reversed, 0.0)
             }
         }
     }
@@ -615,7 +663,7 @@ fn build_static(road: &Road, rng: &mut ChaCha8Rng, s_lo: f64, s_hi: f64) -> Vec<
 }
 
 /// Whether a vehicle at arc length `s` (metres) could be seen in frame `i`.
-fn in_window(ego: &Ego, i: usize, s: f64, view: f64) -> bool {
+pub(crate) fn in_window(ego: &Ego, i: usize, s: f64, view: f64) -> bool {
     let e = ego.s[i];
     s > e - 25.0 && s < e + view + 5.0
 }
@@ -630,47 +678,10 @@ fn build_vehicles(
     s_hi: f64,
 ) -> Vec<Vehicle> {
     let mut vehicles = Vec::new();
+    add_parked(&mut vehicles, rng, config.parked_density, s_lo, s_hi);
     let mut add = |rng: &mut ChaCha8Rng, class: ObjectClass, dims: Dimensions, motion: Motion| {
-        let model = build_model(&class, &dims, rng);
-        vehicles.push(Vehicle {
-            class,
-            dims,
-            model,
-            motion,
-        });
+        push_vehicle(&mut vehicles, rng, class, dims, motion);
     };
-    // Parked: on the right they face along the road, on the left mostly against it (as parked with the traffic).
-    for sign in [-1.0f64, 1.0] {
-        let mut s = s_lo;
-        while s < s_hi {
-            if rng.random::<f64>() < config.parked_density {
-                let class = sample_class(rng, false);
-                let dims = sample_dimensions(rng, &class);
-                let center = s + 0.5 * dims.length;
-                let lateral = sign * PARKING_CENTER + rng.random_range(-0.12..0.12);
-                let reversed = if sign > 0.0 {
-                    rng.random_bool(0.2)
-                } else {
-                    rng.random_bool(0.8)
-                };
-                let yaw = rng.random_range(-0.03..0.03);
-                add(
-                    rng,
-                    class,
-                    dims,
-                    Motion::Parked {
-                        s: center,
-                        lateral,
-                        reversed,
-                        yaw,
-                    },
-                );
-                s += dims.length + rng.random_range(0.8..3.5);
-            } else {
-                s += rng.random_range(3.0..12.0);
-            }
-        }
-    }
     // Moving lanes: (lateral, oncoming, speed range, probability that the lane has traffic).
     let frames = ego.s.len();
     let lanes = [
@@ -733,4 +744,64 @@ fn build_vehicles(
         add(rng, class, dims, motion);
     }
     vehicles
+}
+
+/// Builds the model of a vehicle (drawing its colour from `rng`) and adds it to `vehicles`.
+pub(crate) fn push_vehicle(
+    vehicles: &mut Vec<Vehicle>,
+    rng: &mut ChaCha8Rng,
+    class: ObjectClass,
+    dims: Dimensions,
+    motion: Motion,
+) {
+    let model = build_model(&class, &dims, rng);
+    vehicles.push(Vehicle {
+        class,
+        dims,
+        model,
+        motion,
+    });
+}
+
+/// Parked vehicles on both parking strips between `s_lo` and `s_hi`, `density` (0–1) of the strips taken: on the
+/// right they face along the road, on the left mostly against it (as parked with the traffic).
+pub(crate) fn add_parked(
+    vehicles: &mut Vec<Vehicle>,
+    rng: &mut ChaCha8Rng,
+    density: f64,
+    s_lo: f64,
+    s_hi: f64,
+) {
+    for sign in [-1.0f64, 1.0] {
+        let mut s = s_lo;
+        while s < s_hi {
+            if rng.random::<f64>() < density {
+                let class = sample_class(rng, false);
+                let dims = sample_dimensions(rng, &class);
+                let center = s + 0.5 * dims.length;
+                let lateral = sign * PARKING_CENTER + rng.random_range(-0.12..0.12);
+                let reversed = if sign > 0.0 {
+                    rng.random_bool(0.2)
+                } else {
+                    rng.random_bool(0.8)
+                };
+                let yaw = rng.random_range(-0.03..0.03);
+                push_vehicle(
+                    vehicles,
+                    rng,
+                    class,
+                    dims,
+                    Motion::Parked {
+                        s: center,
+                        lateral,
+                        reversed,
+                        yaw,
+                    },
+                );
+                s += dims.length + rng.random_range(0.8..3.5);
+            } else {
+                s += rng.random_range(3.0..12.0);
+            }
+        }
+    }
 }

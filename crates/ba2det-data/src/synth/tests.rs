@@ -361,3 +361,45 @@ fn render_and_open_writes_the_asked_dataset_and_opens_it() {
     let err = render_and_open(&dir.path().join("bad"), 1, 1, 1, 0.0).unwrap_err();
     assert!(err.to_string().contains("scale"), "{err}");
 }
+
+/// FNV-1a (64 bit) over every file of a dataset but `synth.json`, in path order: each path, a newline, then the
+/// file's bytes.
+fn tree_hash(root: &Path) -> (usize, u64) {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    let tree = read_tree(root);
+    let mut n = 0;
+    for (path, bytes) in tree.iter().filter(|(p, _)| p.as_str() != "synth.json") {
+        eat(path.as_bytes());
+        eat(b"\n");
+        eat(bytes);
+        n += 1;
+    }
+    (n, h)
+}
+
+/// The urban scene writes the same bytes as before the scene choice existed (a `synth.json` without `scene`
+/// still reads as urban).
+///
+/// Golden value made with the generator of commit dc86e44 (before `SynthConfig::scene`):
+/// `ba2det-cli synth --out G --frames 3 --scale 0.25 --seed 5 --stop-sequence --no-overview`, then FNV-1a 64
+/// over the sorted files except `synth.json` (path, `\n`, bytes), in Python:
+/// `h = 0xcbf29ce484222325; for x in data: h = ((h ^ x) * 0x100000001b3) % 2**64`.
+#[test]
+fn the_urban_scene_writes_the_same_bytes_as_before_scenes_existed() {
+    let old_json = r#"{"seed":5,"sequences":1,"frames":3,"scale":0.25,"fps":10.0,"stop_sequence":true,
+        "camera_height":1.65,"min_speed":8.0,"max_speed":15.0,"max_curvature":0.011111111111111112,
+        "parked_density":0.65,"traffic_gap":35.0,"view_distance":150.0,"noise_sigma":2.0,"min_visible_pixels":10}"#;
+    let config: SynthConfig = serde_json::from_str(old_json).unwrap();
+    assert_eq!(config.scene, SceneKind::Urban);
+    let dir = tempfile::tempdir().unwrap();
+    generate_dataset(&config, dir.path(), &mut |_| {}).unwrap();
+    let (files, hash) = tree_hash(dir.path());
+    assert_eq!(files, 14);
+    assert_eq!(hash, 0x38e6_3b78_ba72_27d3, "urban output changed: {hash:#018x}");
+}

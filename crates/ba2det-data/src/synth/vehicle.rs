@@ -43,6 +43,18 @@ pub(crate) fn sample_class(rng: &mut ChaCha8Rng, allow_trucks: bool) -> ObjectCl
     }
 }
 
+/// Draws a class with the given van and truck shares (0–1 each, summing to at most 1), cars otherwise.
+pub(crate) fn sample_class_weighted(rng: &mut ChaCha8Rng, van: f64, truck: f64) -> ObjectClass {
+    let r: f64 = rng.random();
+    if r < van {
+        ObjectClass::Van
+    } else if r < van + truck {
+        ObjectClass::Truck
+    } else {
+        ObjectClass::Car
+    }
+}
+
 fn normal(rng: &mut ChaCha8Rng, mean: f64, sd: f64, lo: f64, hi: f64) -> f64 {
     Normal::new(mean, sd)
         .map_or(mean, |d| d.sample(rng))
