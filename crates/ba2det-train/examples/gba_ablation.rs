@@ -11,10 +11,12 @@
 //! gates, completeness at 30° / 30 points / 80 % extent); `--no-select` keeps the fitted boxes of incomplete objects out of the choice (`GbaConfig::select_by_agreement`),
 //! `--no-refine-learned` leaves G_θ's boxes unrefined (`GbaConfig::refine_learned`).
 //! `--min-agreement` overrides the G_θ gate on the 2D agreement (`GbaConfig::min_agreement`, 0 off);
-//! `--rendered-only` skips the reconstruction-level measurement.
+//! `--rendered-only` skips the reconstruction-level measurement; `--scene traffic-jam` renders dense stop-and-go
+//! queues instead of the urban street, `--no-poses` deletes the rendered ego poses so that the stage estimates
+//! them (monocular SfM, scale from the camera height).
 //! Two measurements per seed:
 //! 1. **rendered** (end to end): `ba2det_data::synth` renders S sequences, the `gba` stage reconstructs them
-//!    (dataset poses held fixed), clusters, fits, trains G_θ on their complete objects and completes the rest;
+//!    (dataset poses held fixed, or estimated with `--no-poses`), clusters, fits, trains G_θ on their complete objects and completes the rest;
 //!    `RUN/pseudo-boxfit` and `RUN/pseudo` are scored against the hidden labels with
 //!    `ba2det_eval::pseudo_label_quality` (label lines, static cars, depth ≤ 50 m). Also "all fitted" (every
 //!    incomplete fit written with the class prior) for reference.
@@ -27,7 +29,7 @@
 use std::path::{Path, PathBuf};
 
 use ba2det_data::kitti::{KittiObject, TrackedObject, TrackingDataset};
-use ba2det_data::synth::render_and_open;
+use ba2det_data::synth::{SceneKind, SynthConfig, generate_dataset};
 use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
 use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene};
 use ba2det_geom::iou::bev_iou;
@@ -73,6 +75,13 @@ struct Args {
     /// Skips the reconstruction-level measurement.
     #[arg(long)]
     rendered_only: bool,
+    /// The rendered scene: `urban` (the default) or `traffic-jam` (dense stop-and-go queues).
+    #[arg(long, default_value = "urban")]
+    scene: String,
+    /// Removes the rendered dataset's ego poses (`poses/`), so that the stage estimates them by monocular SfM
+    /// with the metric scale from the camera height, as on real video without poses.
+    #[arg(long)]
+    no_poses: bool,
 }
 
 type Error = Box<dyn std::error::Error>;
@@ -120,7 +129,23 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     let data = dir.join("data");
     let run = dir.join("run");
     let start = std::time::Instant::now();
-    let names = render_and_open(&data, seed, sequences, frames, 1.0)?.sequence_names();
+    let scene: SceneKind = serde_json::from_value(serde_json::Value::String(args.scene.clone()))
+        .map_err(|e| format!("--scene {}: {e}", args.scene))?;
+    let synth = SynthConfig {
+        seed,
+        sequences,
+        frames,
+        scene,
+        ..SynthConfig::default()
+    };
+    generate_dataset(&synth, &data, &mut |_| {})?;
+    if args.no_poses {
+        let poses = data.join("poses");
+        if poses.is_dir() {
+            std::fs::remove_dir_all(&poses)?;
+        }
+    }
+    let names = TrackingDataset::open(&data)?.sequence_names();
     let render_s = start.elapsed().as_secs_f64();
     let mut config = Ba2detConfig::default();
     config.detector.data.train_sequences = names.clone();
