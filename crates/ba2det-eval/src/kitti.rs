@@ -135,7 +135,7 @@ pub struct ClassIouThresholds {
 
 /// Configuration of the KITTI metrics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct KittiConfig {
     /// Classes to score.
     pub classes: Vec<ObjectClass>,

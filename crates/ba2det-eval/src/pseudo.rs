@@ -36,7 +36,7 @@ pub enum MotionFilter {
 
 /// Configuration of [`pseudo_label_quality`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PseudoLabelConfig {
     /// Class of GT and labels.
     pub class: ObjectClass,

@@ -11,7 +11,7 @@ use crate::waymo::{WaymoConfig, WaymoMatch, WaymoReport, evaluate_waymo};
 
 /// Configuration of [`evaluate`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct EvalConfig {
     /// KITTI metrics.
     pub kitti: KittiConfig,

@@ -10,7 +10,7 @@ use crate::{GeometryError, Plane};
 
 /// Settings of [`fit_plane_ransac`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct PlaneRansacConfig {
     /// Largest point-to-plane distance of an inlier, in the units of the points.
     pub inlier_distance: f64,

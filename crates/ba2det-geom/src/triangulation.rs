@@ -18,7 +18,7 @@ pub struct PosedPixel {
 
 /// Acceptance tests for a triangulated point.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TriangulationConfig {
     /// Smallest angle between the viewing rays of the two most separated observations, degrees.
     pub min_parallax_deg: f64,

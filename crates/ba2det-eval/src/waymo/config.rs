@@ -7,7 +7,7 @@ use crate::frames::DistanceMeasure;
 
 /// Longitudinal-error-tolerant (LET) settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct LetConfig {
     /// Tolerance as a fraction of the GT range (Waymo: 0.1).
     pub longitudinal_tolerance_fraction: f64,
@@ -40,7 +40,7 @@ pub enum WaymoMatch {
 
 /// Configuration of the Waymo-style metrics.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct WaymoConfig {
     /// Classes to score (exact class match on both sides; other classes and `DontCare` play no part).
     pub classes: Vec<ObjectClass>,

@@ -18,7 +18,7 @@ use crate::{CameraFromWorld, GeometryError, Intrinsics};
 
 /// Settings of [`bundle_adjust`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct BaConfig {
     /// Most Levenberg–Marquardt iterations (accepted or rejected steps).
     pub max_iterations: usize,
