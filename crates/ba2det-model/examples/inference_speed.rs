@@ -42,7 +42,10 @@ fn main() {
             input_height: h,
             ..base.clone()
         };
-        let model = config.init(&device);
+        let unfused = config.init(&device);
+        let parameters = unfused.num_params();
+        // Batch norms folded into the convolutions, as `ba2det-cli detect` and validation run the network.
+        let model = unfused.fused();
         let camera = PinholeCamera::new(
             Intrinsics {
                 fx: 721.5 * w as f64 / 1242.0,
@@ -79,7 +82,7 @@ fn main() {
             "{w}x{h} batch {batch}: {:.1} images/s ({:.1} ms per image, forward + decode, {} parameters)",
             (iterations * batch) as f64 / seconds,
             1000.0 * seconds / (iterations * batch) as f64,
-            model.num_params()
+            parameters
         );
     }
 }

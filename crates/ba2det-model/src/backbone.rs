@@ -51,6 +51,7 @@ impl ConvBnConfig {
                 .init(device),
             relu: self.relu,
             activation: Relu::new(),
+            fused: false,
         }
     }
 }
@@ -63,6 +64,10 @@ pub struct ConvBn {
     #[module(skip)]
     relu: bool,
     activation: Relu,
+    /// Whether the batch norm's inference-time scale and shift are folded into `conv` ([`ConvBn::fused`]),
+    /// so that `norm` is skipped.
+    #[module(skip)]
+    fused: bool,
 }
 
 impl ConvBn {
@@ -70,8 +75,39 @@ impl ConvBn {
     /// - input `[batch, channels_in, H, W]`
     /// - output `[batch, channels_out, H / stride, W / stride]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let x = self.norm.forward(self.conv.forward(x)); // [batch, channels_out, H/stride, W/stride]
+        let x = self.conv.forward(x); // [batch, channels_out, H/stride, W/stride]
+        let x = if self.fused { x } else { self.norm.forward(x) };
         if self.relu { self.activation.forward(x) } else { x }
+    }
+
+    /// The block for inference with the batch norm folded into the convolution: with the running statistics
+    /// `s = γ / √(var + ε)`, the weights of output channel `c` become `s_c · w_c` and the bias
+    /// `β_c − s_c · mean_c` (plus `s_c ·` any bias the convolution had), which is what batch norm computes in
+    /// inference, in one pass instead of two. For inference only: the fused block no longer trains its batch
+    /// norm, and its record is not the unfused block's (do not save it as a checkpoint).
+    pub fn fused(&self) -> ConvBn {
+        if self.fused {
+            return self.clone();
+        }
+        let norm = &self.norm;
+        let scale = norm.gamma.val() / norm.running_var.value().add_scalar(norm.epsilon).sqrt(); // [c_out]
+        let [c_out, _, _, _] = self.conv.weight.dims();
+        let weight = self.conv.weight.val() * scale.clone().reshape([c_out, 1, 1, 1]);
+        let shift = norm.beta.val() - norm.running_mean.value() * scale.clone();
+        let bias = match &self.conv.bias {
+            Some(b) => shift + b.val() * scale,
+            None => shift,
+        };
+        let mut conv = self.conv.clone();
+        conv.weight = burn::module::Param::from_tensor(weight);
+        conv.bias = Some(burn::module::Param::from_tensor(bias));
+        ConvBn {
+            conv,
+            norm: self.norm.clone(),
+            relu: self.relu,
+            activation: Relu::new(),
+            fused: true,
+        }
     }
 }
 
@@ -138,6 +174,16 @@ impl BasicBlock {
         let y = self.second.forward(self.first.forward(x)); // [batch, channels_out, H/stride, W/stride]
         self.activation.forward(y + shortcut)
     }
+
+    /// The block with every batch norm folded into its convolution ([`ConvBn::fused`]); inference only.
+    pub fn fused(&self) -> BasicBlock {
+        BasicBlock {
+            first: self.first.fused(),
+            second: self.second.fused(),
+            projection: self.projection.as_ref().map(ConvBn::fused),
+            activation: Relu::new(),
+        }
+    }
 }
 
 impl BackboneConfig {
@@ -191,6 +237,20 @@ pub struct Backbone {
 }
 
 impl Backbone {
+    /// The backbone with every batch norm folded into its convolution ([`ConvBn::fused`]); inference only.
+    pub fn fused(&self) -> Backbone {
+        Backbone {
+            stem: self.stem.fused(),
+            stages: self
+                .stages
+                .iter()
+                .map(|s| Stage {
+                    blocks: s.blocks.iter().map(BasicBlock::fused).collect(),
+                })
+                .collect(),
+        }
+    }
+
     /// Features of every stage, shallowest first.
     ///
     /// # Shapes

@@ -114,8 +114,11 @@ pub struct DetectorConfig {
     /// Hidden channels of each head (of the shared trunk with [`Self::shared_head`]).
     pub head_channels: usize,
     /// One 3×3 convolution (+ ReLU) shared by every head, each head then a 1×1 convolution, instead of a 3×3
-    /// convolution per head. Off by default: on the CPU benchmark a shared trunk saved little time per step
-    /// and learned less per step than separate heads.
+    /// convolution per head. Off by default (and for every config or checkpoint without the field): on the
+    /// CPU benchmark detector it cuts the forward FLOPs from 1.29 to 0.70 G per image and ran 1.6× the
+    /// training and 1.7× the inference images/s (`ba2det-train`'s `throughput` example, 2026-12-17), but it
+    /// learned less per step: after 132 steps on 14 synthetic sequences, validation LET-AP@0.5 0.006 against
+    /// 0.070 for separate heads.
     pub shared_head: bool,
     /// Give the heads each output cell's viewing ray (`(u − cx) / fx`, `(v − cy) / fy` of the cell centre, from
     /// the image's intrinsics) as two extra input channels. The observation angle α the orientation head
@@ -204,6 +207,59 @@ impl DetectorConfig {
     /// Index of the class named `name`, if detected.
     pub fn class_index(&self, name: &str) -> Option<usize> {
         self.classes.iter().position(|c| c.name == name)
+    }
+
+    /// Floating-point operations of one image's forward pass through the network's convolutions, counted from
+    /// the layer shapes as `2 · output elements · input channels · kernel area` per convolution (a multiply
+    /// and an add per weight use; biases, batch norm, ReLU, upsampling and the loss are not counted). This is
+    /// the count `../shared/tools/torch_peer.py` takes with its forward hooks, so both throughputs convert to
+    /// GFLOP/s the same way. Training costs about three times this (the backward pass computes the gradients
+    /// of both the inputs and the weights).
+    pub fn forward_flops(&self) -> u64 {
+        let conv =
+            |cin: usize, cout: usize, k: usize, h: usize, w: usize| (2 * h * w * cout * cin * k * k) as u64;
+        let (h, w) = (self.input_height, self.input_width);
+        let b = &self.backbone;
+        let mut flops = conv(3, b.stem_channels, 3, h / 2, w / 2);
+        let mut cin = b.stem_channels;
+        let mut stage_sizes = Vec::new();
+        for (i, (&cout, &blocks)) in b.stage_channels.iter().zip(&b.blocks_per_stage).enumerate() {
+            let (sh, sw) = (h >> (i + 2), w >> (i + 2));
+            for block in 0..blocks {
+                flops += conv(cin, cout, 3, sh, sw) + conv(cout, cout, 3, sh, sw);
+                if block == 0 {
+                    // The first block halves the resolution, so it always has a projection shortcut.
+                    flops += conv(cin, cout, 1, sh, sw);
+                }
+                cin = cout;
+            }
+            stage_sizes.push((cout, sh, sw));
+        }
+        for (i, &(c, sh, sw)) in stage_sizes.iter().enumerate() {
+            flops += conv(c, self.neck_channels, 1, sh, sw);
+            if i + 1 < stage_sizes.len() {
+                flops += conv(self.neck_channels, self.neck_channels, 3, sh, sw);
+            }
+        }
+        let (oh, ow) = (self.output_height(), self.output_width());
+        let head_in = self.neck_channels
+            + if self.ray_input {
+                crate::input::RAY_CHANNELS
+            } else {
+                0
+            };
+        let outputs = crate::head::head_output_channels(self.num_classes());
+        let hidden = conv(head_in, self.head_channels, 3, oh, ow);
+        flops += if self.shared_head {
+            hidden
+        } else {
+            hidden * outputs.len() as u64
+        };
+        flops += outputs
+            .iter()
+            .map(|&c| conv(self.head_channels, c, 1, oh, ow))
+            .sum::<u64>();
+        flops
     }
 
     /// Checks the contracts `init` relies on.
@@ -320,6 +376,48 @@ mod tests {
             BackboneConfig::default().stage_channels
         );
         assert_eq!(c.neck_channels, DetectorConfig::default().neck_channels);
+    }
+
+    #[test]
+    fn forward_flops_count_every_convolution_from_the_layer_shapes() {
+        // The CPU benchmark detector (configs/detector_cpu_synth.toml): 1,285,423,104 FLOPs, the count
+        // ../shared/tools/torch_peer.py's hooks take of the same layer shapes (1.29 GFLOP).
+        let benchmark = DetectorConfig {
+            head_channels: 32,
+            ..DetectorConfig::default()
+        };
+        assert_eq!(benchmark.forward_flops(), 1_285_423_104);
+        // By hand: a 1-stage backbone at 32×16 (stem 3→4 at 16×8, block 4→8 at 8×4 with its projection),
+        // the neck's lateral 8→8 at 8×4 (no smoothing with one stage), one class, no ray input, 8 hidden
+        // head channels on 8×4 cells.
+        let tiny = DetectorConfig {
+            input_width: 32,
+            input_height: 16,
+            backbone: BackboneConfig {
+                stem_channels: 4,
+                stage_channels: vec![8],
+                blocks_per_stage: vec![1],
+            },
+            neck_channels: 8,
+            head_channels: 8,
+            ray_input: false,
+            ..DetectorConfig::default()
+        };
+        let cells = 8 * 4;
+        let stem = 2 * 16 * 8 * 4 * 3 * 9;
+        let block = 2 * cells * (8 * 4 * 9 + 8 * 8 * 9 + 8 * 4);
+        let lateral = 2 * cells * 8 * 8;
+        let outputs = 1 + 4 + 2 + 2 + 3 + 12;
+        let heads = 6 * 2 * cells * 8 * 8 * 9 + 2 * cells * 8 * outputs;
+        assert_eq!(tiny.forward_flops(), (stem + block + lateral + heads) as u64);
+        let shared = DetectorConfig {
+            shared_head: true,
+            ..tiny.clone()
+        };
+        assert_eq!(
+            tiny.forward_flops() - shared.forward_flops(),
+            5 * 2 * cells as u64 * 8 * 8 * 9
+        );
     }
 
     #[test]

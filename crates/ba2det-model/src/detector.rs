@@ -71,6 +71,18 @@ pub struct Detector {
 }
 
 impl Detector {
+    /// The network for inference with every batch norm folded into the convolution before it
+    /// ([`crate::backbone::ConvBn::fused`]): the same outputs (to rounding) in fewer passes over the feature
+    /// maps. Call it on the plain-device model ([`burn::module::Module::valid`]); the fused model does
+    /// not train, and its record is not a checkpoint's (save the unfused model).
+    pub fn fused(&self) -> Detector {
+        Detector {
+            backbone: self.backbone.fused(),
+            neck: self.neck.fused(),
+            ..self.clone()
+        }
+    }
+
     /// Runs the network on normalised images (see [`crate::input`]) taken by `cameras` (one per image, the
     /// network-input intrinsics: the heads see each cell's viewing ray when [`DetectorConfig::ray_input`]).
     ///
@@ -173,6 +185,51 @@ pub(crate) mod tests {
         // Six 3×3 head convolutions (on the neck's channels and the two ray channels) become one.
         let per_head = 9 * (64 + RAY_CHANNELS) * 64 + 64;
         assert_eq!(a.num_params() - b.num_params(), 5 * per_head);
+    }
+
+    #[test]
+    fn the_fused_network_gives_the_unfused_outputs() {
+        let device = Device::default();
+        let train_device = device.clone().autodiff();
+        let config = DetectorConfig {
+            input_width: 64,
+            input_height: 32,
+            ..DetectorConfig::default()
+        };
+        train_device.seed(3);
+        let model = config.init(&train_device);
+        // Training-mode passes move the batch norms' running statistics away from (0, 1).
+        for _ in 0..3 {
+            let images = Tensor::random(
+                [2, 3, 32, 64],
+                burn::tensor::Distribution::Normal(0.5, 2.0),
+                &train_device,
+            );
+            let _ = model.forward(images, &[camera(); 2]);
+        }
+        let plain = model.valid();
+        let fused = plain.fused();
+        let images = Tensor::random(
+            [2, 3, 32, 64],
+            burn::tensor::Distribution::Normal(0.5, 2.0),
+            &device,
+        );
+        let (a, b) = (
+            plain.forward(images.clone(), &[camera(); 2]),
+            fused.forward(images, &[camera(); 2]),
+        );
+        for (name, x, y) in [
+            ("heatmap", a.heatmap, b.heatmap),
+            ("depth", a.depth, b.depth),
+            ("orientation", a.orientation, b.orientation),
+        ] {
+            let scale = (x.clone().abs().max().into_scalar::<f32>() as f64).max(1e-6);
+            let diff = (x - y).abs().max().into_scalar::<f32>() as f64;
+            assert!(
+                diff <= 1e-4 * scale,
+                "{name}: max difference {diff} at scale {scale}"
+            );
+        }
     }
 
     #[test]

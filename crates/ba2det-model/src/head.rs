@@ -30,6 +30,19 @@ pub const ORIENTATION_CHANNELS: usize = ORIENTATION_BINS * 3;
 /// Initial bias of the heatmap logits: sigmoid(−2.19) ≈ 0.1, CenterNet's prior.
 pub const HEATMAP_PRIOR_BIAS: f64 = -2.19;
 
+/// Output channels of the six heads in [`DetectorOutput`]'s order (heatmap, box2d, offset, depth, dimensions,
+/// orientation) for `classes` classes.
+pub fn head_output_channels(classes: usize) -> [usize; 6] {
+    [
+        classes,
+        BOX2D_CHANNELS,
+        OFFSET_CHANNELS,
+        DEPTH_CHANNELS,
+        DIMENSION_CHANNELS,
+        ORIENTATION_CHANNELS,
+    ]
+}
+
 /// One head: 3×3 conv, ReLU, 1×1 conv (or only the 1×1 conv on a shared trunk).
 #[derive(Config, Debug)]
 pub struct HeadConfig {

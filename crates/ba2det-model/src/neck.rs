@@ -60,6 +60,14 @@ pub struct Neck {
 }
 
 impl Neck {
+    /// The neck with every batch norm folded into its convolution ([`ConvBn::fused`]); inference only.
+    pub fn fused(&self) -> Neck {
+        Neck {
+            laterals: self.laterals.iter().map(ConvBn::fused).collect(),
+            smooth: self.smooth.iter().map(ConvBn::fused).collect(),
+        }
+    }
+
     /// # Shapes
     /// - input `i`: `[batch, stage_channels[i], H / 2^(i+2), W / 2^(i+2)]`
     /// - output `[batch, channels, H / 4, W / 4]`

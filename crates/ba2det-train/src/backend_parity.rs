@@ -1,7 +1,8 @@
 //! Backend parity: one real training step on each enabled backend gives the loss flex gives.
 //!
 //! Compiled only with a second backend: `cargo test --release -p ba2det-train --features ndarray backend`
-//! (or `--features wgpu`, through Mesa's lavapipe on a machine without a GPU).
+//! (or `--features wgpu`, through Mesa's lavapipe on a machine without a GPU; `--features cuda` on an NVIDIA
+//! GPU).
 
 // Helpers outside `#[test]` functions are test code too: a failed step should fail the test loudly.
 #![allow(clippy::unwrap_used)]
@@ -65,6 +66,8 @@ fn a_training_step_gives_the_same_loss_on_every_backend() {
     others.push(("ndarray", Device::ndarray()));
     #[cfg(feature = "wgpu")]
     others.push(("wgpu", Device::wgpu(Default::default())));
+    #[cfg(feature = "cuda")]
+    others.push(("cuda", Device::cuda(0)));
     for (name, device) in others {
         let got = one_step(&device, &weights, &config, &items);
         for (r, g) in [(reference.0, got.0), (reference.1, got.1)] {

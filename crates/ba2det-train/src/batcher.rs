@@ -327,6 +327,61 @@ impl DetectionBatcher {
     }
 }
 
+/// Loads the training batches of one epoch — `order` (indices into `items`) in chunks of `batch_size`, item
+/// `i` augmented with the random stream `ChaCha8Rng::seed_from_u64(seed_of(i))` — and hands each chunk's
+/// results, in order, to `consume`, which returns whether to go on.
+///
+/// With `ahead > 0` a background thread loads up to `ahead` batches ahead of `consume` (decoding, resizing,
+/// augmenting and encoding overlap the optimiser step); with `ahead == 0` each chunk is loaded on the rayon
+/// pool when `consume` is ready for it. Both give the same items in the same order.
+///
+/// # Errors
+/// The first error `consume` returns (loading errors are handed to `consume` inside the results).
+pub fn for_each_batch<F>(
+    batcher: &DetectionBatcher,
+    items: &[DetectionItem],
+    order: &[usize],
+    batch_size: usize,
+    ahead: usize,
+    seed_of: &(dyn Fn(usize) -> u64 + Sync),
+    mut consume: F,
+) -> Result<(), TrainError>
+where
+    F: FnMut(Vec<Result<LoadedItem, TrainError>>) -> Result<bool, TrainError>,
+{
+    use rand::SeedableRng;
+    use rayon::prelude::*;
+    let load = |i: usize| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed_of(i));
+        batcher.load(&items[i], Some(&mut rng))
+    };
+    if ahead == 0 {
+        for chunk in order.chunks(batch_size.max(1)) {
+            if !consume(chunk.par_iter().map(|&i| load(i)).collect())? {
+                break;
+            }
+        }
+        return Ok(());
+    }
+    std::thread::scope(|scope| {
+        let (sender, receiver) = std::sync::mpsc::sync_channel(ahead);
+        scope.spawn(move || {
+            for chunk in order.chunks(batch_size.max(1)) {
+                let loaded: Vec<_> = chunk.iter().map(|&i| load(i)).collect();
+                if sender.send(loaded).is_err() {
+                    break; // the consumer stopped
+                }
+            }
+        });
+        for loaded in receiver {
+            if !consume(loaded)? {
+                break;
+            }
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

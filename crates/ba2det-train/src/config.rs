@@ -120,6 +120,9 @@ pub struct DataConfig {
     pub augment: AugmentConfig,
     /// Decoded, resized training images kept in memory between epochs, MiB (0: decode every time).
     pub image_cache_mib: usize,
+    /// Training batches a background thread decodes, augments and encodes ahead of the optimiser step
+    /// (0: each batch is loaded, on the rayon pool, when the step needs it).
+    pub prefetch_batches: usize,
 }
 
 impl Default for DataConfig {
@@ -133,6 +136,7 @@ impl Default for DataConfig {
             batch_size: 8,
             augment: AugmentConfig::default(),
             image_cache_mib: 2048,
+            prefetch_batches: 2,
         }
     }
 }

@@ -29,7 +29,8 @@ impl Predictor {
     pub fn load(weights: &Path, device: &Device) -> Result<Self, TrainError> {
         let (model, config) = load_checkpoint(weights, device)?;
         Ok(Self {
-            model: model.valid(),
+            // Batch norms folded into the convolutions: the same outputs in fewer passes.
+            model: model.valid().fused(),
             config,
             device: device.clone(),
         })

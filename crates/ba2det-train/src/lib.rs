@@ -5,7 +5,7 @@
 //! per-epoch validation with `ba2det-eval`, curves, the detector training run ([`train_detector`],
 //! [`train_supervised`]), the BA²-Det stages over one run folder ([`stages`]: `gba`, `lba`, `retrain`),
 //! relabelling ([`relabel`]) and the one-command demo with its report ([`demo`], [`report`]). The
-//! `ba2det-train` binary selects the backend by feature (`flex` default, `ndarray`, `wgpu`); this library takes
+//! `ba2det-train` binary selects the backend by feature (`flex` default, `ndarray`, `wgpu`, `cuda`); this library takes
 //! a `Device`.
 //!
 //! [`detect`] runs a trained detector over images, folders or videos (what `ba2det-cli detect` calls).
@@ -26,7 +26,7 @@ pub mod stages;
 pub mod training;
 pub mod validation;
 
-/// The device of the backend the binary was built with: the first enabled of wgpu, flex, ndarray (burn's
+/// The device of the backend the binary was built with: the first enabled of cuda, wgpu, flex, ndarray (burn's
 /// priority order; the `BURN_DEVICE` environment variable may pick another enabled one). The one place a
 /// device is chosen.
 pub fn default_device() -> burn::prelude::Device {
@@ -41,5 +41,9 @@ pub use stages::{Ba2detConfig, RunLayout, StageOptions};
 pub use training::{LabelSource, TrainOptions, TrainSummary, train_detector, train_supervised};
 pub use validation::{ScoredObject, ValidationMetrics};
 
-#[cfg(all(test, feature = "flex", any(feature = "ndarray", feature = "wgpu")))]
+#[cfg(all(
+    test,
+    feature = "flex",
+    any(feature = "ndarray", feature = "wgpu", feature = "cuda")
+))]
 mod backend_parity;

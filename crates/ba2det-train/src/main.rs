@@ -6,7 +6,8 @@
 //! cargo run --release -p ba2det-train -- --stage gba|lba|retrain|all --config configs/ba2det_cpu_synth.toml \
 //!     --data DIR --run RUN [--gt-fraction F] [--rounds R] [--fresh]
 //! ```
-//! The backend is a cargo feature: `flex` (CPU, default), `ndarray`, `wgpu`.
+//! The backend is a cargo feature: `flex` (CPU, default), `ndarray`, `wgpu`, `cuda` (NVIDIA GPU, device 0; with
+//! several backends built in, `BURN_DEVICE=cuda|wgpu|flex|ndarray` picks one).
 
 use std::path::PathBuf;
 

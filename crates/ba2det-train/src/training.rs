@@ -26,19 +26,18 @@ use std::time::Instant;
 
 use ba2det_data::io::{read_json, write_atomic, write_json_atomic};
 use ba2det_data::kitti::TrackingDataset;
-use ba2det_model::{LOSS_NAMES, save_checkpoint};
+use ba2det_model::{Detector, DetectorConfig, LOSS_NAMES, save_checkpoint};
 use burn::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::TrainError;
-use crate::batcher::{DetectionBatcher, LoadedItem};
-use crate::config::TrainingConfig;
+use crate::batcher::{DetectionBatch, DetectionBatcher, for_each_batch};
+use crate::config::{OptimizerConfig, TrainingConfig};
 use crate::curves::{Series, read_csv_rows, write_csv, write_curves_png};
 use crate::dataset::{DetectionDataset, split_sequences};
 use crate::validation::{ValidationMetrics, predict_items, score};
@@ -115,7 +114,7 @@ fn item_seed(seed: u64, epoch: usize, index: usize) -> u64 {
 
 /// Trains the detector with full 3D supervision on the KITTI tracking folder `data_root`, writing into `run`.
 ///
-/// `device` is a plain device (flex, ndarray or wgpu); training runs on its autodiff decorator.
+/// `device` is a plain device (flex, ndarray, wgpu or cuda); training runs on its autodiff decorator.
 ///
 /// # Errors
 /// Config/selection errors; a dataset or image file that cannot be read (named; skipped with `skip_bad`);
@@ -226,15 +225,7 @@ pub fn train_detector(
         train_device.seed(config.seed);
         (config.model.init(&train_device), 0, 0, None)
     };
-    let mut optim = AdamWConfig::new()
-        .with_weight_decay(config.optimizer.weight_decay as f32)
-        .with_grad_clipping(
-            config
-                .optimizer
-                .clip_grad_norm
-                .map(|c| GradientClippingConfig::Norm(c as f32)),
-        )
-        .init();
+    let mut optim = optimizer(&config.optimizer);
 
     let batch_size = config.data.batch_size;
     let batches_per_epoch = train.items().len().div_ceil(batch_size);
@@ -264,48 +255,56 @@ pub fn train_detector(
         order.shuffle(&mut ChaCha8Rng::seed_from_u64(
             config.seed.wrapping_add(epoch as u64),
         ));
-        for chunk in order.chunks(batch_size) {
-            if step >= total_steps {
-                break;
-            }
-            let results: Vec<Result<LoadedItem, TrainError>> = chunk
-                .par_iter()
-                .map(|&i| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(item_seed(config.seed, epoch, i));
-                    batcher.load(&items[i], Some(&mut rng))
-                })
-                .collect();
-            let mut loaded = Vec::with_capacity(results.len());
-            for r in results {
-                match r {
-                    Ok(l) => loaded.push(l),
-                    Err(e) if options.skip_bad => bar.suspend(|| tracing::warn!("skipping: {e}")),
-                    Err(e) => return Err(e),
+        let seed_of = |i: usize| item_seed(config.seed, epoch, i);
+        // The model moves into the step and back, so that no second handle keeps AdamW from updating the
+        // parameters in place.
+        let mut current = Some(model);
+        for_each_batch(
+            &batcher,
+            items,
+            &order,
+            batch_size,
+            config.data.prefetch_batches,
+            &seed_of,
+            |results| {
+                if step >= total_steps {
+                    return Ok(false);
                 }
-            }
-            if loaded.is_empty() {
-                continue;
-            }
-            let batch = batcher.batch(&loaded, &train_device)?;
-            let loss = model.forward_loss(batch.images, &batch.cameras, &batch.targets, &config.model);
-            let values = loss.values();
-            if values.iter().any(|v| !v.is_finite()) {
-                return Err(TrainError::NonFiniteLoss {
-                    step,
-                    epoch,
-                    value: values[0],
-                    last_checkpoint,
-                });
-            }
-            let lr = config.optimizer.learning_rate_at(step, total_steps);
-            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
-            model = optim.step(lr, model, grads);
-            let terms: Vec<String> = values.iter().map(|v| format!("{v:.6}")).collect();
-            log_rows.push(format!("{step},{epoch},{lr:.6e},{}", terms.join(",")));
-            bar.set_message(format!("epoch {} loss {:.3}", epoch + 1, values[0]));
-            bar.inc(1);
-            step += 1;
-        }
+                let mut loaded = Vec::with_capacity(results.len());
+                for r in results {
+                    match r {
+                        Ok(l) => loaded.push(l),
+                        Err(e) if options.skip_bad => bar.suspend(|| tracing::warn!("skipping: {e}")),
+                        Err(e) => return Err(e),
+                    }
+                }
+                if loaded.is_empty() {
+                    return Ok(true);
+                }
+                let batch = batcher.batch(&loaded, &train_device)?;
+                let lr = config.optimizer.learning_rate_at(step, total_steps);
+                let taken = current
+                    .take()
+                    .unwrap_or_else(|| unreachable!("the model is put back"));
+                let (stepped, values) = train_step(taken, &mut optim, &batch, &config.model, lr);
+                current = Some(stepped);
+                if values.iter().any(|v| !v.is_finite()) {
+                    return Err(TrainError::NonFiniteLoss {
+                        step,
+                        epoch,
+                        value: values[0],
+                        last_checkpoint: last_checkpoint.clone(),
+                    });
+                }
+                let terms: Vec<String> = values.iter().map(|v| format!("{v:.6}")).collect();
+                log_rows.push(format!("{step},{epoch},{lr:.6e},{}", terms.join(",")));
+                bar.set_message(format!("epoch {} loss {:.3}", epoch + 1, values[0]));
+                bar.inc(1);
+                step += 1;
+                Ok(step < total_steps)
+            },
+        )?;
+        model = current.unwrap_or_else(|| unreachable!("the model is put back"));
         epoch += 1;
 
         let inference = model.valid();
@@ -326,7 +325,7 @@ pub fn train_detector(
         if !val.items().is_empty() && every > 0 && (epoch % every == 0 || last_epoch) {
             let predictions = bar.suspend(|| {
                 predict_items(
-                    &inference,
+                    &inference.fused(),
                     &batcher,
                     val.items(),
                     &config.validation.decode,
@@ -370,6 +369,37 @@ pub fn train_detector(
     };
     write_json_atomic(&summary_path, &summary)?;
     Ok(summary)
+}
+
+/// The run's AdamW with its weight decay and gradient clipping.
+pub fn optimizer(config: &OptimizerConfig) -> ModuleOptimizer {
+    AdamWConfig::new()
+        .with_weight_decay(config.weight_decay as f32)
+        .with_grad_clipping(
+            config
+                .clip_grad_norm
+                .map(|c| GradientClippingConfig::Norm(c as f32)),
+        )
+        .init()
+}
+
+/// One optimiser step of the detector on `batch` (on an autodiff device) at learning rate `lr`: forward,
+/// loss, backward and the optimiser update. Returns the updated model and the loss terms
+/// ([`ba2det_model::DetectionLoss::values`]); when a term is not finite the model is returned unchanged (no update).
+pub fn train_step(
+    model: Detector,
+    optim: &mut ModuleOptimizer,
+    batch: &DetectionBatch,
+    config: &DetectorConfig,
+    lr: f64,
+) -> (Detector, [f64; 7]) {
+    let loss = model.forward_loss(batch.images.clone(), &batch.cameras, &batch.targets, config);
+    let values = loss.values();
+    if values.iter().any(|v| !v.is_finite()) {
+        return (model, values);
+    }
+    let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+    (optim.step(lr, model, grads), values)
 }
 
 /// Writes the CSV logs and `curves.png`.
@@ -424,7 +454,6 @@ fn smooth(points: &[(f64, f64)]) -> Vec<(f64, f64)> {
 mod tests {
     use super::*;
     use ba2det_data::synth::render_and_open;
-    use ba2det_model::DetectorConfig;
 
     fn tiny_dataset(root: &Path) {
         render_and_open(root, 1, 2, 3, 0.25).unwrap();
