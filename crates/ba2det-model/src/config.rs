@@ -115,10 +115,11 @@ pub struct DetectorConfig {
     pub head_channels: usize,
     /// One 3×3 convolution (+ ReLU) shared by every head, each head then a 1×1 convolution, instead of a 3×3
     /// convolution per head. Off by default (and for every config or checkpoint without the field): on the
-    /// CPU benchmark detector it cuts the forward FLOPs from 1.29 to 0.70 G per image and ran 1.6× the
-    /// training and 1.7× the inference images/s (`ba2det-train`'s `throughput` example, 2026-12-17), but it
-    /// learned less per step: after 132 steps on 14 synthetic sequences, validation LET-AP@0.5 0.006 against
-    /// 0.070 for separate heads.
+    /// CPU benchmark detector it cuts the forward FLOPs from 1.29 to 0.70 G per image and ran 1.2–1.6× the
+    /// training step's and 1.4–1.8× the inference images/s (`ba2det-train`'s `throughput` example,
+    /// 2026-12-17, a loaded machine), but it learned less per step: trained side by side on 14 synthetic
+    /// sequences (every 4th frame, batch 8), validation LET-AP@0.5 on 0008–0009 was 0.006 against 0.070 for
+    /// separate heads after 132 steps and 0.144 against 0.231 after 264.
     pub shared_head: bool,
     /// Give the heads each output cell's viewing ray (`(u − cx) / fx`, `(v − cy) / fy` of the cell centre, from
     /// the image's intrinsics) as two extra input channels. The observation angle α the orientation head
