@@ -449,6 +449,41 @@ mod tests {
     }
 
     #[test]
+    fn prefetched_batches_are_the_synchronous_ones_in_the_same_order_and_stopping_stops() {
+        let dir = tempfile::tempdir().unwrap();
+        let dataset = ba2det_data::synth::render_and_open(&dir.path().join("data"), 1, 1, 5, 0.25).unwrap();
+        let frames =
+            crate::DetectionDataset::from_tracking(&dataset, &dataset.sequence_names(), 1, false).unwrap();
+        let model = DetectorConfig {
+            input_width: 128,
+            input_height: 64,
+            ..DetectorConfig::default()
+        };
+        let batcher = DetectionBatcher::new(model, DataConfig::default());
+        let order = [4, 0, 3, 1, 2];
+        let seed_of = |i: usize| 7 + i as u64;
+        let collect = |ahead: usize, stop_after: usize| {
+            let mut batches: Vec<Vec<Vec<f32>>> = Vec::new();
+            for_each_batch(&batcher, frames.items(), &order, 2, ahead, &seed_of, |loaded| {
+                batches.push(loaded.into_iter().map(|l| l.unwrap().values).collect());
+                Ok(batches.len() < stop_after)
+            })
+            .unwrap();
+            batches
+        };
+        let synchronous = collect(0, usize::MAX);
+        assert_eq!(synchronous.iter().map(Vec::len).collect::<Vec<_>>(), [2, 2, 1]);
+        assert_eq!(collect(2, usize::MAX), synchronous);
+        assert_eq!(collect(1, 2), synchronous[..2]);
+        // An error from the consumer ends the epoch and is returned.
+        let err = for_each_batch(&batcher, frames.items(), &order, 2, 2, &seed_of, |_| {
+            Err(TrainError::Selection("stop".into()))
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("stop"), "{err}");
+    }
+
+    #[test]
     fn cached_images_give_the_same_items_and_the_budget_is_kept() {
         let dir = tempfile::tempdir().unwrap();
         let dataset = ba2det_data::synth::render_and_open(&dir.path().join("data"), 1, 1, 3, 0.25).unwrap();
