@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! ba2det-cli synth --out data/synth                              # urban street, 8–15 m/s (the default)
-//! ba2det-cli synth --out data/jam --scene traffic-jam --seed 2   # stop-and-go queues, boxes cover ≥ 40 %
+//! ba2det-cli synth --out data/jam --scene traffic-jam --seed 2   # stop-and-go queues, boxes cover 40–90 %
 //! ```
 
 use std::path::PathBuf;
@@ -18,7 +18,7 @@ pub enum SceneArg {
     #[default]
     Urban,
     /// Stop-and-go traffic: bumper-to-bumper queues in all four lanes, vans and trucks beside and ahead (the 2D
-    /// boxes cover about half of each frame), the same-direction queues within ±2 m/s of the ego car, the
+    /// boxes cover 40–90 % of each frame), the same-direction queues within ±2 m/s of the ego car, the
     /// oncoming ones crawling (≤ 3 m/s), some parked cars, and the ego car stopping and going at 0–8 m/s with
     /// at least one standstill.
     TrafficJam,

@@ -4,7 +4,7 @@
 //! and the lane to its left) follow the ego car's own profile, each vehicle `lag` seconds earlier or later
 //! (|lag| ≤ [`MAX_LAG`]); the two oncoming lanes follow slow profiles of their own. Because every ramp's
 //! acceleration is bounded by `a` (see [`timeline`](super::timeline)), a same-direction vehicle's speed differs
-//! from the ego car's by at most `a·|lag|` ≤ 1.5 m/s × 1 s, plus the speed difference between lanes on curves.
+//! from the ego car's by at most `a·|lag|` ≤ 2 m/s² × 0.8 s, plus the speed difference between lanes on curves.
 //! Consecutive vehicles in a queue keep a gap at rest of [`GAP`]; where the follower runs ahead of its leader in
 //! time, the gap is widened by what the follower can gain (`top speed × lag difference`), so vehicles never meet.
 
@@ -16,14 +16,14 @@ use super::config::SynthConfig;
 use super::road::LANE;
 use super::scene::{EGO_LANE, Ego, Motion, Vehicle, add_parked, in_window, push_vehicle};
 use super::timeline::{StopAndGo, Timeline};
-use super::vehicle::{sample_class_weighted, sample_dimensions};
+use super::vehicle::{sample_class, sample_class_weighted, sample_dimensions};
 
-/// The ego car's speed profile: 2.5–7 m/s between stops (at most 8), peak accelerations 0.7–1.5 m/s²,
+/// The ego car's speed profile: 3–7 m/s between stops (at most 8), peak accelerations 1.2–2 m/s²,
 /// standstills of 1–4 s, a quarter of the slow-downs ending in a crawl instead.
 const EGO_PROFILE: StopAndGo = StopAndGo {
-    cruise: (2.5, 7.0),
+    cruise: (3.0, 7.0),
     top: 8.0,
-    accel: (0.7, 1.5),
+    accel: (1.2, 2.0),
     stop: (1.0, 4.0),
     hold: (0.5, 3.0),
     crawl: 0.25,
@@ -37,8 +37,9 @@ const ONCOMING_PROFILE: StopAndGo = StopAndGo {
     hold: (0.5, 3.0),
     crawl: 0.3,
 };
-/// Largest time offset of a same-direction vehicle from the ego profile, s.
-pub(crate) const MAX_LAG: f64 = 1.0;
+/// Largest time offset of a same-direction vehicle from the ego profile, s: with the ego profile's peak
+/// acceleration of 2 m/s², speeds within 1.6 m/s of the ego car's (plus ≤ 0.3 m/s between lanes on curves).
+pub(crate) const MAX_LAG: f64 = 0.8;
 /// Largest time offset of an oncoming vehicle from its lane's profile, s.
 const MAX_LAG_ONCOMING: f64 = 3.0;
 /// Change of the lag from one vehicle to the one in front of it, s (positive on average: the front moves first).
@@ -47,12 +48,15 @@ const LAG_STEP: (f64, f64) = (-0.2, 0.4);
 pub(crate) const GAP: (f64, f64) = (1.2, 4.0);
 /// Distance from the camera to the ego car's front bumper, m.
 const EGO_FRONT: f64 = 1.9;
-/// Share of the parking strips taken by parked vehicles.
-const PARKED_DENSITY: f64 = 0.4;
-/// Range of positions relative to the ego car (m along the road at frame 0) in which the adjacent queues hold
-/// mostly vans and trucks.
+/// Share of the parking strips taken by parked vehicles (at the right kerb along the ego car's path, elsewhere).
+const PARKED_DENSITY: (f64, f64) = (0.6, 0.3);
+/// Van and truck shares of the vehicles parked at the right kerb along the ego car's path (delivery vans);
+/// elsewhere the urban mix.
+const PARKED_BIG_SHARE: (f64, f64) = (0.3, 0.1);
+/// Range of positions relative to the ego car (m along the road at frame 0) in which the adjacent queues (the ego
+/// lane ahead and the lane to the left) hold mostly vans and trucks.
 const NEAR: (f64, f64) = (-12.0, 25.0);
-/// Van and truck shares (near the camera, elsewhere).
+/// Van and truck shares of the adjacent queues near the camera.
 const BIG_SHARE_NEAR: (f64, f64) = (0.35, 0.25);
 /// Van and truck shares away from the camera.
 const BIG_SHARE: (f64, f64) = (0.18, 0.1);
@@ -100,10 +104,31 @@ pub(crate) fn build_vehicles(
     s_hi: f64,
 ) -> Vec<Vehicle> {
     let mut vehicles = Vec::new();
-    add_parked(&mut vehicles, rng, PARKED_DENSITY, s_lo, s_hi);
     let frames = ego.s.len();
     let duration = frames as f64 / config.fps;
     let s_end = ego.s.last().copied().unwrap_or(0.0);
+    // Along the ego car's path the right kerb is lined with parked cars and delivery vans.
+    let beside = move |side: f64, s: f64| side > 0.0 && (-10.0..s_end + 30.0).contains(&s);
+    add_parked(
+        &mut vehicles,
+        rng,
+        s_lo,
+        s_hi,
+        &|side, s| {
+            if beside(side, s) {
+                PARKED_DENSITY.0
+            } else {
+                PARKED_DENSITY.1
+            }
+        },
+        &|rng, side, s| {
+            if beside(side, s) {
+                sample_class_weighted(rng, PARKED_BIG_SHARE.0, PARKED_BIG_SHARE.1)
+            } else {
+                sample_class(rng, false)
+            }
+        },
+    );
     let same = |lateral: f64, adjacent: bool| Lane {
         lateral,
         reversed: false,
@@ -163,8 +188,12 @@ pub(crate) fn build_vehicles(
             };
             let catch_up = lane.top * (follower - leader).max(0.0);
             let gap = rng.random_range(GAP.0..GAP.1) + catch_up;
-            let near = lane.adjacent && (NEAR.0..NEAR.1).contains(&(prev_end + gap));
-            let (van, truck) = if near { BIG_SHARE_NEAR } else { BIG_SHARE };
+            let rear = prev_end + gap;
+            let (van, truck) = if lane.adjacent && (NEAR.0..NEAR.1).contains(&rear) {
+                BIG_SHARE_NEAR
+            } else {
+                BIG_SHARE
+            };
             let class = sample_class_weighted(rng, van, truck);
             let dims: Dimensions = sample_dimensions(rng, &class);
             let s0 = prev_end + gap + 0.5 * dims.length;
@@ -247,51 +276,75 @@ mod tests {
         for seed in 1..=5 {
             let g = SequenceGenerator::new(&jam(seed, 100, 0.25), 0).unwrap();
             let ego = ego_steps(&g, fps);
-            let cam = |i: usize| g.world_from_camera(i).translation();
-            let (mut with_ego, mut oncoming, mut worst_rel, mut worst_oncoming) = (0, 0, 0.0f64, 0.0f64);
-            for t in g.tracks().iter().filter(|t| t.moving) {
-                // Only vehicles within 60 m of the camera at some frame count.
-                let near = (0..g.frames()).any(|i| {
-                    (g.box_in_world(t.track_id, i).unwrap().bottom_center.coords - cam(i)).norm() < 60.0
-                });
-                if !near {
-                    continue;
-                }
-                let b0 = g.box_in_world(t.track_id, 0).unwrap();
-                let heading = Vector3::new(b0.yaw.cos(), 0.0, -b0.yaw.sin());
-                let same = heading.dot(&ego[0].1) > 0.0;
-                for (i, &(v_ego, forward)) in ego.iter().enumerate() {
+            let tracks = g.tracks();
+            // Per track: whether it drives the ego car's way (its heading at frame 0 against the camera's).
+            let same: Vec<bool> = tracks
+                .iter()
+                .map(|t| {
+                    let b = g.box_in_world(t.track_id, 0).unwrap();
+                    Vector3::new(b.yaw.cos(), 0.0, -b.yaw.sin()).dot(&ego[0].1) > 0.0
+                })
+                .collect();
+            let (mut worst_rel, mut worst_oncoming) = (0.0f64, 0.0f64);
+            for t in tracks.iter().filter(|t| t.moving) {
+                // Speeds along each one's own heading (the road may bend between the camera and a vehicle).
+                for (i, &(v_ego, _)) in ego.iter().enumerate() {
                     let (a, b) = (
                         g.box_in_world(t.track_id, i).unwrap(),
                         g.box_in_world(t.track_id, i + 1).unwrap(),
                     );
-                    let v = (b.bottom_center - a.bottom_center).dot(&forward) * fps;
-                    if same {
+                    let heading = Vector3::new(b.yaw.cos(), 0.0, -b.yaw.sin());
+                    let v = (b.bottom_center - a.bottom_center).dot(&heading) * fps;
+                    assert!(
+                        v >= -1e-9,
+                        "seed {seed} track {}: reversing at {v} m/s",
+                        t.track_id
+                    );
+                    if same[t.track_id as usize] {
                         worst_rel = worst_rel.max((v - v_ego).abs());
                     } else {
-                        assert!(v <= 1e-9, "seed {seed} track {}: oncoming at {v} m/s", t.track_id);
-                        worst_oncoming = worst_oncoming.max(-v);
+                        worst_oncoming = worst_oncoming.max(v);
                     }
                 }
-                if same {
-                    with_ego += 1;
-                } else {
-                    oncoming += 1;
+            }
+            // What the camera sees, every 10th frame: labelled vehicles with the ego car, oncoming, parked.
+            let mut seen = [0usize; 3];
+            for i in (0..100).step_by(10) {
+                for o in g.render_frame(i).unwrap().objects {
+                    let k = o.track_id as usize;
+                    seen[if !tracks[k].moving {
+                        2
+                    } else if same[k] {
+                        0
+                    } else {
+                        1
+                    }] += 1;
                 }
             }
+            let total = seen.iter().sum::<usize>().max(1) as f64;
             println!(
-                "seed {seed}: {with_ego} vehicles with the ego car (worst relative speed {worst_rel:.2} m/s), \
-                 {oncoming} oncoming (fastest {worst_oncoming:.2} m/s)"
+                "seed {seed}: labels {:.0} % with the ego car (worst relative speed {worst_rel:.2} m/s), \
+                 {:.0} % oncoming (fastest {worst_oncoming:.2} m/s), {:.0} % parked",
+                100.0 * seen[0] as f64 / total,
+                100.0 * seen[1] as f64 / total,
+                100.0 * seen[2] as f64 / total
             );
             assert!(worst_rel <= 2.0, "seed {seed}: relative speed {worst_rel} m/s");
             assert!(
                 worst_oncoming <= 3.0 + 1e-6,
                 "seed {seed}: oncoming at {worst_oncoming} m/s"
             );
+            // Most of the moving vehicles seen move with the ego car, more than are parked; some are parked. The
+            // oncoming queues are there, though the queue to the left may hide them.
             assert!(
-                with_ego > oncoming && oncoming > 0,
-                "seed {seed}: {with_ego} with, {oncoming} against"
+                seen[0] > seen[1] && seen[0] > seen[2] && seen[2] > 0,
+                "seed {seed}: labels with the ego car, oncoming, parked: {seen:?}"
             );
+            let oncoming = tracks
+                .iter()
+                .filter(|t| t.moving && !same[t.track_id as usize])
+                .count();
+            assert!(oncoming > 10, "seed {seed}: {oncoming} oncoming vehicles");
         }
     }
 

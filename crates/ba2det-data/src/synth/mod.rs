@@ -9,12 +9,13 @@
 //!   case for structure-from-motion with 2D boxes masked out:
 //!   - bumper-to-bumper queues in all four lanes (gaps at rest 1.2–4 m): the ego lane ahead of the ego car
 //!     (the leader 3–6 m ahead of the camera) and the lane to its left follow the ego car's own speed profile,
-//!     each vehicle up to 1 s earlier or later, so their speeds stay within ±2 m/s of the ego car's (peak
-//!     accelerations ≤ 1.5 m/s²); the two oncoming queues crawl on slow profiles of their own (≤ 3 m/s);
-//!   - near the camera the two adjacent queues hold 35 % vans and 25 % trucks (elsewhere 18 % and 10 %), and
-//!     40 % of the parking strips hold parked (static) cars and vans, so the 2D boxes cover about half of
+//!     each vehicle up to 0.8 s earlier or later, so their speeds stay within ±2 m/s of the ego car's (peak
+//!     accelerations ≤ 2 m/s²); the two oncoming queues crawl on slow profiles of their own (≤ 3 m/s);
+//!   - near the camera the two adjacent queues hold 35 % vans and 25 % trucks (elsewhere 18 % and 10 %); along
+//!     the ego car's path 60 % of the right kerb is lined with parked (static) cars and delivery vans and
+//!     trucks (30 % and 10 %), elsewhere 30 % of the kerbs with the urban mix. The 2D boxes cover about half of
 //!     each frame (≥ 40 % on average, checked by a test; [`RenderedFrame::box_coverage`]);
-//!   - the ego car stops and goes between 0 and 8 m/s: cruise speeds 2.5–7 m/s, standstills of 1–4 s (one of
+//!   - the ego car stops and goes between 0 and 8 m/s: cruise speeds 3–7 m/s, standstills of 1–4 s (one of
 //!     1.5–3.5 s always starts 20–50 % into the sequence), some slow-downs ending in a crawl.
 //!
 //!   The labels, `meta/` (queued vehicles are `moving`; parked ones are not) and the file layout are the urban

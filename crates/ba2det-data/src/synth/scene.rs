@@ -678,7 +678,14 @@ fn build_vehicles(
     s_hi: f64,
 ) -> Vec<Vehicle> {
     let mut vehicles = Vec::new();
-    add_parked(&mut vehicles, rng, config.parked_density, s_lo, s_hi);
+    add_parked(
+        &mut vehicles,
+        rng,
+        s_lo,
+        s_hi,
+        &|_, _| config.parked_density,
+        &|rng, _, _| sample_class(rng, false),
+    );
     let mut add = |rng: &mut ChaCha8Rng, class: ObjectClass, dims: Dimensions, motion: Motion| {
         push_vehicle(&mut vehicles, rng, class, dims, motion);
     };
@@ -763,20 +770,22 @@ pub(crate) fn push_vehicle(
     });
 }
 
-/// Parked vehicles on both parking strips between `s_lo` and `s_hi`, `density` (0–1) of the strips taken: on the
-/// right they face along the road, on the left mostly against it (as parked with the traffic).
+/// Parked vehicles on both parking strips between `s_lo` and `s_hi`: at `(side, s)` (side −1 left, +1 right) a
+/// share `density(side, s)` (0–1) of the strip is taken, by vehicles of class `class(rng, side, s)`. On the right
+/// they face along the road, on the left mostly against it (as parked with the traffic).
 pub(crate) fn add_parked(
     vehicles: &mut Vec<Vehicle>,
     rng: &mut ChaCha8Rng,
-    density: f64,
     s_lo: f64,
     s_hi: f64,
+    density: &dyn Fn(f64, f64) -> f64,
+    class: &dyn Fn(&mut ChaCha8Rng, f64, f64) -> ObjectClass,
 ) {
     for sign in [-1.0f64, 1.0] {
         let mut s = s_lo;
         while s < s_hi {
-            if rng.random::<f64>() < density {
-                let class = sample_class(rng, false);
+            if rng.random::<f64>() < density(sign, s) {
+                let class = class(rng, sign, s);
                 let dims = sample_dimensions(rng, &class);
                 let center = s + 0.5 * dims.length;
                 let lateral = sign * PARKING_CENTER + rng.random_range(-0.12..0.12);
