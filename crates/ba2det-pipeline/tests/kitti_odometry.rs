@@ -7,6 +7,7 @@
 
 use std::path::PathBuf;
 
+use ba2det_geom::Box2d;
 use ba2det_geom::sfm::{PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{SequenceInput, open_odometry, reconstruct_sequence};
 
@@ -78,6 +79,54 @@ fn twenty_real_frames_reconstruct_within_a_fifth_of_a_percent_of_the_path() {
     let points3d = std::fs::read_to_string(out.path().join("points3D.txt")).unwrap();
     let lines = points3d.lines().filter(|l| !l.starts_with('#')).count();
     assert_eq!(lines, stats.points, "points3D.txt lines vs points");
+}
+
+/// Two boxes fixed in the image, left and right from a quarter of the height down, masking `fraction` of every
+/// frame (as trucks driving beside the car would; the scene behind them here is static).
+fn mask_sides(input: &mut SequenceInput, fraction: f64) {
+    let (w, h) = (f64::from(input.camera.width), f64::from(input.camera.height));
+    let side = fraction * w / 1.5;
+    for boxes in &mut input.boxes {
+        boxes.push(Box2d::new(0.0, 0.25 * h, side, h));
+        boxes.push(Box2d::new(w - side, 0.25 * h, w, h));
+    }
+}
+
+#[test]
+fn real_frames_with_boxes_masking_most_of_the_view_reconstruct_from_verified_box_tracks() {
+    let Some(dir) = data_dir() else { return };
+    let mut input = first_frames(&open_odometry(&dir).unwrap(), 20);
+    mask_sides(&mut input, 0.6);
+    let out = tempfile::tempdir().unwrap();
+    let report = reconstruct_sequence(&input, &SfmConfig::default(), out.path(), &|_, _| {}).unwrap();
+    let stats = report
+        .stats
+        .as_ref()
+        .unwrap_or_else(|| panic!("skipped: {:?}", report.skipped));
+    let t = report.trajectory.unwrap();
+    println!(
+        "20 frames, 60 % masked: {} registered, {} box points in pose estimation ({} dropped again), ATE {:.4} m = \
+         {:.4} % of {:.1} m, scale error {:.2} %",
+        stats.registered,
+        stats.box_tracks.pose_points,
+        stats.box_tracks.demoted,
+        t.ate_sim3_m,
+        t.ate_sim3_percent,
+        t.path_length_m,
+        t.scale_error_percent
+    );
+    assert_eq!(stats.registered, 20, "{stats:?}");
+    assert!(stats.box_tracks.pose_points > 100, "{:?}", stats.box_tracks);
+    assert!(
+        t.ate_sim3_percent < 0.5,
+        "ATE {} % of the path",
+        t.ate_sim3_percent
+    );
+    assert!(
+        t.scale_error_percent < 15.0,
+        "scale error {} %",
+        t.scale_error_percent
+    );
 }
 
 #[test]

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::GeometryError;
 use crate::ba::BaConfig;
 use crate::ground::PlaneRansacConfig;
 use crate::sfm::tracker::KltConfig;
@@ -21,6 +22,24 @@ pub enum PoseMode {
     #[default]
     #[serde(alias = "Estimate")]
     Estimate,
+}
+
+/// Whether the feature tracks that fall inside a 2D box (in any frame) take part in pose estimation.
+///
+/// In TOML and JSON: `"excluded"` or `"verified"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BoxTrackPolicy {
+    /// Never: poses come from the tracks outside boxes only (box tracks are triangulated against the final poses).
+    Excluded,
+    /// After a static test: a box track is left out of the initial pair and becomes a point of pose estimation
+    /// once it triangulates consistently over several frames in motion
+    /// ([`SfmConfig::box_track_min_views`], [`SfmConfig::box_track_max_error_px`]); after the first global
+    /// adjustment, box points reprojecting worse than [`SfmConfig::dynamic_rmse_px`] are dropped and the poses
+    /// re-adjusted without them. Parked and queued cars then carry parallax; cars moving with the ego car have
+    /// none and never pass.
+    #[default]
+    Verified,
 }
 
 /// Settings of [`crate::sfm::SequentialSfm`].
@@ -47,14 +66,35 @@ pub struct SfmConfig {
     pub essential_ransac_iterations: usize,
     /// Fewest inliers for the frame-to-frame essential matrix to be used.
     pub essential_min_inliers: usize,
-    /// The two initial views are the first pair whose median track displacement reaches this, pixels.
+    /// Cheap pre-check of a candidate initial pair: the median track displacement must reach this, pixels, before
+    /// its essential matrix is estimated and its parallax measured ([`SfmConfig::init_min_parallax_px`]). Below
+    /// that threshold, since a rotation can cancel part of the flow.
     pub init_min_flow_px: f64,
+    /// The two initial views are the first pair whose median rotation-compensated parallax reaches this, pixels:
+    /// the displacement `|x_b − H x_a|` left after removing the rotation-only homography `H = K R K⁻¹` of the
+    /// pair's essential matrix, over its inlier tracks. A turn on the spot has flow but no parallax.
+    pub init_min_parallax_px: f64,
     /// Fewest essential-matrix inliers for the initial pair.
     pub init_min_inliers: usize,
     /// Most frames between the two views of the initial pair (the second is searched among the next this many).
     pub init_max_gap_frames: usize,
     /// RANSAC iterations of the initial pair's essential matrix.
     pub init_ransac_iterations: usize,
+    /// Whether and how tracks that fall inside a 2D box take part in pose estimation.
+    pub box_tracks: BoxTrackPolicy,
+    /// [`BoxTrackPolicy::Verified`]: a box track enters pose estimation only once it triangulates from at least
+    /// this many registered frames in motion (stationary frames do not count).
+    pub box_track_min_views: usize,
+    /// [`BoxTrackPolicy::Verified`]: and only when every one of those views reprojects within this, pixels
+    /// (a car moving along the ego direction fits two views at a wrong depth, rarely several under varying speed).
+    pub box_track_max_error_px: f64,
+    /// A frame whose static tracks moved less than this (median, pixels) since the last frame in motion counts
+    /// as the ego car standing still: it keeps that frame's pose, triangulates nothing and is left out of the
+    /// bundle adjustments (0 disables the test).
+    pub stationary_max_flow_px: f64,
+    /// The stationary test needs at least this many static tracks common to both frames; with fewer the frame
+    /// is registered as any other.
+    pub stationary_min_tracks: usize,
     /// Fewest inlier 2D–3D matches to register a frame.
     pub min_registration_inliers: usize,
     /// Inlier threshold of pose registration, pixels.
@@ -122,10 +162,16 @@ impl Default for SfmConfig {
             essential_min_flow_px: 1.0,
             essential_ransac_iterations: 300,
             essential_min_inliers: 15,
-            init_min_flow_px: 20.0,
+            init_min_flow_px: 10.0,
+            init_min_parallax_px: 20.0,
             init_min_inliers: 100,
             init_max_gap_frames: 14,
             init_ransac_iterations: 1000,
+            box_tracks: BoxTrackPolicy::Verified,
+            box_track_min_views: 3,
+            box_track_max_error_px: 1.0,
+            stationary_max_flow_px: 0.4,
+            stationary_min_tracks: 30,
             min_registration_inliers: 30,
             registration_inlier_px: 2.0,
             registration_huber_px: 1.0,
@@ -155,6 +201,58 @@ impl Default for SfmConfig {
             min_tracks: 40,
             min_path_m: 0.5,
         }
+    }
+}
+
+impl SfmConfig {
+    /// Checks the thresholds of the pose estimation: pixel thresholds finite and positive (non-negative where 0
+    /// disables a test), counts at least their minimum.
+    ///
+    /// # Errors
+    /// [`GeometryError::Invalid`] naming the first bad field (its TOML name under `[sfm]`) and its value.
+    pub fn validate(&self) -> Result<(), GeometryError> {
+        let bad = |what: &'static str, value: String| Err(GeometryError::Invalid { what, value });
+        for (what, v) in [
+            ("sfm.essential_threshold_px (> 0)", self.essential_threshold_px),
+            ("sfm.init_min_parallax_px (> 0)", self.init_min_parallax_px),
+            ("sfm.registration_inlier_px (> 0)", self.registration_inlier_px),
+            ("sfm.registration_huber_px (> 0)", self.registration_huber_px),
+            ("sfm.box_track_max_error_px (> 0)", self.box_track_max_error_px),
+            ("sfm.outlier_px (> 0)", self.outlier_px),
+            ("sfm.dynamic_rmse_px (> 0)", self.dynamic_rmse_px),
+            ("sfm.camera_height_m (> 0)", self.camera_height_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(what, format!("{v}"));
+            }
+        }
+        for (what, v) in [
+            ("sfm.essential_min_flow_px (≥ 0)", self.essential_min_flow_px),
+            ("sfm.init_min_flow_px (≥ 0)", self.init_min_flow_px),
+            ("sfm.stationary_max_flow_px (≥ 0)", self.stationary_max_flow_px),
+            ("sfm.window_outlier_factor (≥ 0)", self.window_outlier_factor),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(what, format!("{v}"));
+            }
+        }
+        for (what, v, least) in [
+            ("sfm.init_min_inliers (≥ 5)", self.init_min_inliers, 5),
+            ("sfm.init_max_gap_frames (≥ 1)", self.init_max_gap_frames, 1),
+            ("sfm.init_ransac_iterations (≥ 1)", self.init_ransac_iterations, 1),
+            (
+                "sfm.min_registration_inliers (≥ 4)",
+                self.min_registration_inliers,
+                4,
+            ),
+            ("sfm.box_track_min_views (≥ 2)", self.box_track_min_views, 2),
+            ("sfm.stationary_min_tracks (≥ 1)", self.stationary_min_tracks, 1),
+        ] {
+            if v < least {
+                return bad(what, v.to_string());
+            }
+        }
+        Ok(())
     }
 }
 

@@ -9,7 +9,7 @@ pub mod report;
 pub mod sequential;
 pub mod tracker;
 
-pub use config::{GroundFitConfig, PoseMode, SfmConfig};
+pub use config::{BoxTrackPolicy, GroundFitConfig, PoseMode, SfmConfig};
 pub use report::{
     BoxTrackStats, LostTrack, SegmentReport, SfmOutcome, SfmResult, SfmStats, SkipReason, SplitReason,
     StageTimes,

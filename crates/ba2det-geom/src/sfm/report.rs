@@ -159,6 +159,10 @@ pub struct SfmStats {
     pub initial_pair: Option<(usize, usize)>,
     /// Where tracking was lost, if it was.
     pub lost: Option<LostTrack>,
+    /// Registered frames in which the ego car stood still: they keep the pose of the last frame in motion
+    /// ([`crate::sfm::SfmConfig::stationary_max_flow_px`]).
+    #[serde(default)]
+    pub stationary_frames: usize,
     /// Scale applied from the camera height (estimate mode): metres per reconstruction unit.
     pub scale_factor: Option<f64>,
     /// Frames that contributed road candidates to the ground fit.
@@ -194,6 +198,12 @@ pub struct BoxTrackStats {
     pub dynamic_below_ground: usize,
     /// Flagged dynamic: nearer than their box's ground contact.
     pub dynamic_contact: usize,
+    /// Admitted to pose estimation by the static test ([`crate::sfm::BoxTrackPolicy::Verified`]).
+    #[serde(default)]
+    pub pose_points: usize,
+    /// Of those, dropped again after the first global adjustment for reprojecting badly.
+    #[serde(default)]
+    pub demoted: usize,
 }
 
 /// A reconstruction and its figures.

@@ -112,13 +112,14 @@ pub fn evaluate_trajectory(recon: &Reconstruction, input: &SequenceInput) -> Opt
 /// called after each frame. Returns the outcome and the time spent decoding images.
 ///
 /// # Errors
-/// [`PipelineError::Image`] when a frame cannot be decoded; [`PipelineError::Geometry`] when a frame has the
-/// wrong size.
+/// [`PipelineError::Image`] when a frame cannot be decoded; [`PipelineError::Geometry`] when `config` is invalid
+/// ([`SfmConfig::validate`]) or a frame has the wrong size.
 pub fn run_sfm(
     input: &SequenceInput,
     config: &SfmConfig,
     progress: &dyn Fn(usize, usize),
 ) -> Result<(SfmOutcome, f64), PipelineError> {
+    config.validate()?;
     let mut sfm = SequentialSfm::new(input.camera, config.clone());
     let mut loading = 0.0;
     let total = input.image_paths.len();

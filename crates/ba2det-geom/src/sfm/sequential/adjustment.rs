@@ -29,11 +29,11 @@ impl Solver<'_> {
         let mut point_ids: Vec<usize> = Vec::new();
         let mut observations = Vec::new();
         for (j, p) in self.points.iter().enumerate() {
-            if p.status == PointStatus::Dynamic || self.tracks[p.track].in_box {
+            if p.status == PointStatus::Dynamic || !self.in_pose(p.track) {
                 continue;
             }
             let track = &self.tracks[p.track].track;
-            let touches_free = track.frames().any(|f| is_free[f] && self.poses[f].is_some());
+            let touches_free = track.frames().any(|f| is_free[f] && self.moving(f));
             if !touches_free {
                 continue;
             }
@@ -41,7 +41,8 @@ impl Solver<'_> {
             point_ids.push(j);
             for (i, px) in track.pixels.iter().enumerate() {
                 let f = track.first_frame + i;
-                if p.rejected[i] || self.poses[f].is_none() {
+                // Stationary frames repeat their anchor's view: they would only weigh it many times over.
+                if p.rejected[i] || !self.moving(f) {
                     continue;
                 }
                 if local_of_frame[f] == usize::MAX {
@@ -79,6 +80,7 @@ impl Solver<'_> {
                 for (&j, p) in point_ids.iter().zip(&points) {
                     self.points[j].position = *p;
                 }
+                self.sync_stationary();
                 report.iterations
             }
             Err(e) => {
@@ -142,22 +144,40 @@ impl Solver<'_> {
                 }
             }
         }
-        let mut kept = Vec::with_capacity(self.points.len());
-        for p in self.points.drain(..) {
-            let valid = self.tracks[p.track]
+        self.drop_points(|solver, p| {
+            let valid = solver.tracks[p.track]
                 .track
                 .frames()
                 .enumerate()
-                .filter(|(i, f)| !p.rejected[*i] && self.poses[*f].is_some())
+                .filter(|(i, f)| !p.rejected[*i] && solver.poses[*f].is_some())
                 .count();
-            if valid >= 2 || p.status == PointStatus::Dynamic {
-                kept.push(p);
-            }
+            valid < 2 && p.status != PointStatus::Dynamic
+        });
+    }
+
+    /// The second half of the static test of box tracks: after the first global adjustment, the points of
+    /// admitted box tracks that reproject worse than [`crate::sfm::SfmConfig::dynamic_rmse_px`] (RMSE over all
+    /// their sightings in frames in motion) are dropped, and their tracks are never admitted again; the next
+    /// adjustment re-estimates the poses without them. Returns how many were dropped.
+    pub(super) fn demote_inconsistent_box_points(&mut self) -> usize {
+        let threshold = self.config.dynamic_rmse_px;
+        let bad: Vec<usize> = self
+            .points
+            .iter()
+            .filter(|p| self.tracks[p.track].admitted)
+            .filter(|p| {
+                let views = self.moving_views(p.track);
+                let errors = reprojection_errors(&self.k, &views, &p.position);
+                let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len().max(1) as f64).sqrt();
+                !rmse.is_finite() || rmse > threshold
+            })
+            .map(|p| p.track)
+            .collect();
+        for &t in &bad {
+            self.tracks[t].admitted = false;
+            self.tracks[t].demoted = true;
         }
-        self.tracks.iter_mut().for_each(|t| t.point = None);
-        for (j, p) in kept.iter().enumerate() {
-            self.tracks[p.track].point = Some(j);
-        }
-        self.points = kept;
+        self.drop_points(|solver, p| solver.tracks[p.track].demoted);
+        bad.len()
     }
 }

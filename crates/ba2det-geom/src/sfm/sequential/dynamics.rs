@@ -1,4 +1,4 @@
-//! The dynamic tests: box tracks triangulated against the final poses, then points flagged dynamic for a high
+//! The dynamic tests: box tracks not admitted to pose estimation triangulated against the final poses, then points flagged dynamic for a high
 //! reprojection error, for lying under the road, or for lying nearer than their box's ground contact.
 
 use nalgebra::{Point3, Vector3};
@@ -18,7 +18,13 @@ impl Solver<'_> {
             ..self.config.triangulation
         };
         for t in 0..self.tracks.len() {
-            if !self.tracks[t].in_box || self.tracks[t].point.is_some() {
+            if !self.tracks[t].in_box {
+                continue;
+            }
+            if self.tracks[t].point.is_some() {
+                // Admitted by the static test while registering (counted as triangulated).
+                self.box_stats.tracks += 1;
+                self.box_stats.triangulated += 1;
                 continue;
             }
             let views = self.views(t, None);

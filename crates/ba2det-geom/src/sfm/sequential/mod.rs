@@ -10,7 +10,17 @@
 //!                             ─► road plane (and metric scale from the camera height in estimate mode)
 //! ```
 //!
-//! Tracks that fall inside a 2D box in any frame never take part in pose estimation.
+//! Tracks that fall inside a 2D box in any frame are not trusted: parked and queued cars carry much of the
+//! parallax in dense traffic, but cars moving with the ego car do not move in the image at all, and others move
+//! along their epipolar lines at a wrong depth. With [`crate::sfm::BoxTrackPolicy::Verified`] (the default) a box
+//! track is left out of the initial pair and joins pose estimation only once it triangulates within
+//! [`SfmConfig::box_track_max_error_px`] from [`SfmConfig::box_track_min_views`] frames in motion; after the
+//! first global adjustment the box points it explains badly are dropped and the poses re-adjusted (estimate →
+//! reject dynamic → re-estimate). The initial pair is chosen by rotation-compensated parallax
+//! ([`SfmConfig::init_min_parallax_px`]). A frame in which the ego car stands still (its static tracks moved less
+//! than [`SfmConfig::stationary_max_flow_px`] since the last frame in motion) keeps that frame's pose,
+//! triangulates nothing and stays out of the adjustments, instead of being registered on zero baseline; a real
+//! loss of registration splits the sequence and the rest is initialised again (`segments`).
 //!
 //! Internally poses are those of the physical camera that took the images (`P = K [I | 0]`); the output converts
 //! them to the reference camera with the camera's offset.
@@ -187,6 +197,11 @@ impl SequentialSfm {
         } = self;
         if let Some(e) = error {
             return SfmOutcome::Skipped(e);
+        }
+        if let Err(e) = config.validate() {
+            return SfmOutcome::Skipped(SkipReason::InvalidInput {
+                detail: e.to_string(),
+            });
         }
         let need = config.min_frames.max(2);
         if frames.len() < need {

@@ -1,6 +1,7 @@
-//! Registration of a frame of the estimate mode: its pose predicted from its registered neighbours, refined on
-//! the 2D–3D matches of the points it sees (PnP RANSAC when the prediction fails); then its new tracks are
-//! triangulated.
+//! Registration of a frame of the estimate mode: a frame where the ego car stands still keeps the pose of the
+//! last frame in motion; any other has its pose predicted from its registered neighbours, refined on the 2D–3D
+//! matches of the points it sees (PnP RANSAC when the prediction fails); then its new tracks are triangulated
+//! and its box tracks that pass the static test admitted.
 
 use std::time::Instant;
 
@@ -8,6 +9,7 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::ba::{Correspondence, refine_pose};
 use crate::pose::Camera;
+use crate::sfm::config::BoxTrackPolicy;
 use crate::sfm::report::LostTrack;
 use crate::{CameraFromWorld, Intrinsics};
 
@@ -59,8 +61,40 @@ impl Solver<'_> {
         (corr, which)
     }
 
-    /// Registers frame `f` (and triangulates the tracks it newly sees), or says why it is lost.
-    pub(super) fn register(&mut self, f: usize) -> Result<(), LostTrack> {
+    /// The frame in motion that a stationary frame `f` would keep the pose of: the registered neighbour `from`
+    /// (the frame registered just before on the side registration comes from), or the frame that one keeps.
+    /// `Some` when the median displacement of the tracks in pose estimation seen in both frames stays below
+    /// [`crate::sfm::SfmConfig::stationary_max_flow_px`].
+    fn stationary_anchor(&self, f: usize, from: usize) -> Option<usize> {
+        let cfg = self.config;
+        if cfg.stationary_max_flow_px <= 0.0 || self.poses[from].is_none() {
+            return None;
+        }
+        let anchor = self.stationary_at[from].unwrap_or(from);
+        let mut flow: Vec<f64> = (0..self.tracks.len())
+            .filter(|&t| self.in_pose(t))
+            .filter_map(|t| {
+                let track = &self.tracks[t].track;
+                Some((track.pixel(f)? - track.pixel(anchor)?).norm())
+            })
+            .collect();
+        if flow.len() < cfg.stationary_min_tracks {
+            return None;
+        }
+        let mid = flow.len() / 2;
+        let (_, median, _) = flow.select_nth_unstable_by(mid, f64::total_cmp);
+        (*median < cfg.stationary_max_flow_px).then_some(anchor)
+    }
+
+    /// Registers frame `f` (and triangulates the tracks it newly sees), or says why it is lost. `from` is the
+    /// registered frame next to it on the side registration comes from; when the ego car stood still since
+    /// then, `f` keeps that pose and triangulates nothing (`Ok(true)`).
+    pub(super) fn register(&mut self, f: usize, from: Option<usize>) -> Result<bool, LostTrack> {
+        if let Some(anchor) = from.and_then(|from| self.stationary_anchor(f, from)) {
+            self.poses[f] = self.poses[anchor];
+            self.stationary_at[f] = Some(anchor);
+            return Ok(true);
+        }
         let (corr, which) = self.correspondences(f);
         let cfg = self.config;
         let lost = |inliers| LostTrack {
@@ -109,14 +143,20 @@ impl Solver<'_> {
         // New points from tracks seen here.
         let tri_start = Instant::now();
         let tri = cfg.triangulation;
+        let verify_boxes = cfg.box_tracks == BoxTrackPolicy::Verified;
         for t in 0..self.tracks.len() {
             let track = &self.tracks[t];
-            if track.point.is_none() && !track.in_box && track.track.pixel(f).is_some() {
+            if track.point.is_some() || track.track.pixel(f).is_none() {
+                continue;
+            }
+            if !track.in_box {
                 self.try_triangulate(t, &tri);
+            } else if verify_boxes && !track.demoted {
+                self.try_admit_box_track(t);
             }
         }
         self.triangulation_s += tri_start.elapsed().as_secs_f64();
-        Ok(())
+        Ok(false)
     }
 }
 

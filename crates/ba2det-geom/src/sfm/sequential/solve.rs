@@ -70,8 +70,13 @@ pub(super) fn solve_segment(
             let Some((a, b)) = solver.initialise() else {
                 return Err(SkipReason::NoEgoMotion {
                     detail: format!(
-                        "no frame pair with median track displacement ≥ {:.1} px and ≥ {} essential-matrix inliers",
-                        config.init_min_flow_px, config.init_min_inliers
+                        "no frame pair within {} frames with median rotation-compensated parallax ≥ {:.1} px \
+                         (median track displacement ≥ {:.1} px) and ≥ {} essential-matrix inliers among the \
+                         tracks outside boxes",
+                        config.init_max_gap_frames,
+                        config.init_min_parallax_px,
+                        config.init_min_flow_px,
+                        config.init_min_inliers
                     ),
                 });
             };
@@ -80,14 +85,21 @@ pub(super) fn solve_segment(
             let start = Instant::now();
             let order: Vec<usize> = (a + 1..b).chain(b + 1..n).chain((0..a).rev()).collect();
             for f in order {
-                if let Err(lost) = solver.register(f) {
-                    // Frames after a lost one (in the same direction) cannot be predicted: stop there.
-                    stats.lost = Some(lost);
-                    if f > b {
-                        forward_lost = Some(lost);
-                        break;
+                // The neighbour on the side registration comes from: the frame before, or after before `a`.
+                let from = if f > a { f - 1 } else { f + 1 };
+                match solver.register(f, Some(from)) {
+                    Err(lost) => {
+                        // Frames after a lost one (in the same direction) cannot be predicted: stop there.
+                        stats.lost = Some(lost);
+                        if f > b {
+                            forward_lost = Some(lost);
+                            break;
+                        }
+                        continue;
                     }
-                    continue;
+                    // A stationary frame adds nothing to adjust.
+                    Ok(true) => continue,
+                    Ok(false) => {}
                 }
                 if config.window_ba_every > 0
                     && solver
@@ -104,6 +116,9 @@ pub(super) fn solve_segment(
 
     let start = Instant::now();
     stats.global_ba_iterations += solver.global_ba();
+    // Estimate → reject dynamic → re-estimate: admitted box points that the adjusted poses do not explain
+    // leave before the second adjustment.
+    solver.box_stats.demoted += solver.demote_inconsistent_box_points();
     solver.remove_outliers(config.outlier_px);
     stats.global_ba_iterations += solver.global_ba();
     solver.remove_outliers(config.outlier_px);
@@ -119,6 +134,7 @@ pub(super) fn solve_segment(
     solver.flag_dynamic_objects(plane.as_ref());
     times.ground_s += start.elapsed().as_secs_f64();
 
+    stats.stationary_frames = solver.stationary_at.iter().filter(|a| a.is_some()).count();
     times.triangulation_s += solver.triangulation_s;
     times.window_ba_s += solver.window_ba_s;
     stats.times = *times;

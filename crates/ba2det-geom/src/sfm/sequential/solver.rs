@@ -32,8 +32,14 @@ pub(super) struct TrackState {
     pub(super) track: Track,
     /// Per pixel of the track: the index of the 2D box it lies in ([`box_index_of`]).
     pub(super) boxes: Vec<Option<usize>>,
-    /// Whether any of its pixels lies in a box: such tracks never take part in pose estimation.
+    /// Whether any of its pixels lies in a box: such tracks take part in pose estimation only once admitted.
     pub(super) in_box: bool,
+    /// A box track that passed the static test ([`crate::sfm::BoxTrackPolicy::Verified`]): its point takes part
+    /// in registration and adjustment like a track outside boxes.
+    pub(super) admitted: bool,
+    /// A box track whose point was dropped after the first global adjustment for reprojecting badly: never
+    /// admitted again (the dynamic test judges it at the end).
+    pub(super) demoted: bool,
     /// The index of its point in [`Solver::points`], once triangulated.
     pub(super) point: Option<usize>,
 }
@@ -59,6 +65,10 @@ pub(super) struct Solver<'a> {
     /// Image width and height, pixels.
     pub(super) image_size: (f64, f64),
     pub(super) poses: Vec<Option<CameraFromWorld>>,
+    /// Per frame: the frame in motion whose pose it keeps, when the ego car stood still there (see
+    /// [`crate::sfm::SfmConfig::stationary_max_flow_px`]); such frames are in no adjustment and triangulate
+    /// nothing.
+    pub(super) stationary_at: Vec<Option<usize>>,
     /// The points, in the order they were made (which orders the adjustment's unknowns and the output).
     pub(super) points: Vec<PointState>,
     pub(super) registered_order: Vec<usize>,
@@ -89,6 +99,8 @@ impl<'a> Solver<'a> {
                     .collect();
                 TrackState {
                     in_box: boxes.iter().any(Option::is_some),
+                    admitted: false,
+                    demoted: false,
                     boxes,
                     track,
                     point: None,
@@ -102,6 +114,7 @@ impl<'a> Solver<'a> {
             frame_boxes: frames.iter().map(|f| f.boxes.clone()).collect(),
             image_size: (f64::from(camera.width), f64::from(camera.height)),
             poses: vec![None; frames.len()],
+            stationary_at: vec![None; frames.len()],
             points: Vec::new(),
             registered_order: Vec::new(),
             fixed_frames: Vec::new(),
@@ -114,6 +127,42 @@ impl<'a> Solver<'a> {
 }
 
 impl Solver<'_> {
+    /// Whether track `t`'s point takes part in pose estimation: outside boxes, or admitted by the static test.
+    pub(super) fn in_pose(&self, t: usize) -> bool {
+        let track = &self.tracks[t];
+        !track.in_box || track.admitted
+    }
+
+    /// Whether frame `f` is registered and in motion (not a stationary frame keeping another's pose).
+    pub(super) fn moving(&self, f: usize) -> bool {
+        self.poses[f].is_some() && self.stationary_at[f].is_none()
+    }
+
+    /// Gives every stationary frame the pose of the frame in motion it keeps (after an adjustment moved that one).
+    pub(super) fn sync_stationary(&mut self) {
+        for f in 0..self.poses.len() {
+            if let Some(a) = self.stationary_at[f] {
+                self.poses[f] = self.poses[a];
+            }
+        }
+    }
+
+    /// Removes the points for which `drop` is true, keeping the track–point links consistent.
+    pub(super) fn drop_points(&mut self, drop: impl Fn(&Self, &PointState) -> bool) {
+        let keep: Vec<bool> = self.points.iter().map(|p| !drop(self, p)).collect();
+        let mut kept = Vec::with_capacity(self.points.len());
+        for (p, k) in self.points.drain(..).zip(keep) {
+            if k {
+                kept.push(p);
+            }
+        }
+        self.tracks.iter_mut().for_each(|t| t.point = None);
+        for (j, p) in kept.iter().enumerate() {
+            self.tracks[p.track].point = Some(j);
+        }
+        self.points = kept;
+    }
+
     /// Views of track `t` in registered frames, skipping rejected pixels (`rejected` aligned to its pixels).
     pub(super) fn views(&self, t: usize, rejected: Option<&[bool]>) -> Vec<PosedPixel> {
         let track = &self.tracks[t].track;
@@ -129,6 +178,45 @@ impl Solver<'_> {
                 })
             })
             .collect()
+    }
+
+    /// Views of track `t` in registered frames in motion (stationary frames left out).
+    pub(super) fn moving_views(&self, t: usize) -> Vec<PosedPixel> {
+        let track = &self.tracks[t].track;
+        track
+            .frames()
+            .zip(&track.pixels)
+            .filter(|(f, _)| self.moving(*f))
+            .filter_map(|(f, p)| {
+                self.poses[f].map(|pose| PosedPixel {
+                    camera_from_world: pose,
+                    pixel: *p,
+                })
+            })
+            .collect()
+    }
+
+    /// Makes a static point of box track `t` when it passes the static test
+    /// ([`crate::sfm::BoxTrackPolicy::Verified`]): seen in enough frames in motion, triangulating with
+    /// parallax and every view within [`crate::sfm::SfmConfig::box_track_max_error_px`]. Marks it admitted.
+    pub(super) fn try_admit_box_track(&mut self, t: usize) -> bool {
+        let views = self.moving_views(t);
+        if views.len() < self.config.box_track_min_views {
+            return false;
+        }
+        let config = TriangulationConfig {
+            max_reprojection_px: self.config.box_track_max_error_px,
+            ..self.config.triangulation
+        };
+        match triangulate(&self.k, &views, &config) {
+            Ok(p) => {
+                self.add_point(t, p.position_in_world);
+                self.tracks[t].admitted = true;
+                self.box_stats.pose_points += 1;
+                true
+            }
+            Err(_) => false,
+        }
     }
 
     /// Makes a static point of track `t` from its views in registered frames, when they triangulate.

@@ -224,3 +224,106 @@ fn the_nearest_box_wins_where_boxes_overlap() {
     assert_eq!(box_index_of(&boxes, &Point2::new(10.0, 10.0)), Some(0));
     assert_eq!(box_index_of(&boxes, &Point2::new(200.0, 10.0)), None);
 }
+
+/// The fronto-parallel texture 10 m ahead seen by a camera moving 0.2 m left per frame (6 px of image shift),
+/// standing still in frames 5 to 9.
+fn stop_and_go_frames() -> Vec<Vec<u8>> {
+    (0..16)
+        .map(|i| {
+            let moved = if i < 5 {
+                i
+            } else if i < 10 {
+                5
+            } else {
+                i - 4
+            };
+            texture(6.0 * moved as f64)
+        })
+        .collect()
+}
+
+#[test]
+fn frames_where_the_camera_stands_still_keep_the_previous_pose_in_one_segment() {
+    let SfmOutcome::Reconstructed(result) = run(&stop_and_go_frames(), SfmConfig::default(), None) else {
+        panic!("the stop-and-go sequence was skipped");
+    };
+    let stats = &result.stats;
+    assert_eq!(stats.registered, 16, "{stats:?}");
+    assert_eq!(stats.segments.len(), 1, "{:?}", stats.segments);
+    assert_eq!(stats.stationary_frames, 4, "{stats:?}");
+    let frames = &result.reconstruction.frames;
+    let centre = |f: usize| frames[f].camera_from_world.unwrap().inverse().translation();
+    for f in 6..10 {
+        assert!(
+            (centre(f) - centre(5)).norm() < 1e-12,
+            "frame {f} at {:?}, frame 5 at {:?}",
+            centre(f),
+            centre(5)
+        );
+    }
+    // Motion resumes: frame 12 is two steps of 6 px further, as far from frame 10 as frame 2 from frame 0.
+    let step = (centre(12) - centre(10)).norm();
+    let before = (centre(2) - centre(0)).norm();
+    assert!(
+        (step - before).abs() < 0.05 * before,
+        "two steps after the stop {step}, before it {before}"
+    );
+}
+
+#[test]
+fn an_invalid_setting_skips_the_sequence_naming_the_field() {
+    let config = SfmConfig {
+        init_min_parallax_px: f64::NAN,
+        ..SfmConfig::default()
+    };
+    let outcome = run(&stop_and_go_frames()[..4], config, None);
+    let SfmOutcome::Skipped(SkipReason::InvalidInput { detail }) = outcome else {
+        panic!("{outcome:?}");
+    };
+    assert!(detail.contains("init_min_parallax_px"), "{detail}");
+    let config = SfmConfig {
+        box_track_min_views: 1,
+        ..SfmConfig::default()
+    };
+    let error = config.validate().unwrap_err().to_string();
+    assert!(error.contains("box_track_min_views"), "{error}");
+}
+
+#[test]
+fn box_tracks_on_the_static_scene_join_pose_estimation_and_a_patch_moving_with_the_camera_does_not() {
+    // The texture slides 6 px per frame (static scene, camera moving); columns 200..300 show a texture that stays
+    // put in the image (an object moving with the camera). Box 0 covers static scene, box 1 the moving patch.
+    let still = texture(0.0);
+    let frames: Vec<Vec<u8>> = (0..10)
+        .map(|i| {
+            let mut f = texture(6.0 * i as f64);
+            for y in 0..200 {
+                f[y * 320 + 200..y * 320 + 300].copy_from_slice(&still[y * 320 + 200..y * 320 + 300]);
+            }
+            f
+        })
+        .collect();
+    let boxes = [
+        Box2d::new(20.0, 20.0, 120.0, 180.0),
+        Box2d::new(196.0, 0.0, 304.0, 199.0),
+    ];
+    let mut sfm = SequentialSfm::new(camera(), SfmConfig::default());
+    for f in &frames {
+        sfm.add_frame(GrayImage::new(320, 200, f).unwrap(), &boxes, None)
+            .unwrap();
+    }
+    let SfmOutcome::Reconstructed(result) = sfm.finish() else {
+        panic!("skipped");
+    };
+    let stats = &result.stats;
+    assert_eq!(stats.registered, 10, "{stats:?}");
+    assert!(stats.box_tracks.pose_points >= 20, "{:?}", stats.box_tracks);
+    let static_on_patch = result
+        .reconstruction
+        .points
+        .iter()
+        .filter(|p| p.status != crate::PointStatus::Dynamic)
+        .filter(|p| p.observations.iter().any(|o| o.box_index == Some(1)))
+        .count();
+    assert_eq!(static_on_patch, 0, "{:?}", stats.box_tracks);
+}
