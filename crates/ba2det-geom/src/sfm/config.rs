@@ -34,7 +34,8 @@ pub enum BoxTrackPolicy {
     Excluded,
     /// After a static test: a box track is left out of the initial pair and becomes a point of pose estimation
     /// once it triangulates consistently over several frames in motion
-    /// ([`SfmConfig::box_track_min_views`], [`SfmConfig::box_track_max_error_px`]); after the first global
+    /// ([`SfmConfig::box_track_min_views`], [`SfmConfig::box_track_max_error_px`]), and never more of them in a
+    /// frame than [`SfmConfig::box_track_max_ratio`] × the points from outside boxes; after the first global
     /// adjustment, box points reprojecting worse than [`SfmConfig::dynamic_rmse_px`] are dropped and the poses
     /// re-adjusted without them. Parked and queued cars then carry parallax; cars moving with the ego car have
     /// none and never pass.
@@ -88,6 +89,11 @@ pub struct SfmConfig {
     /// [`BoxTrackPolicy::Verified`]: and only when every one of those views reprojects within this, pixels
     /// (a car moving along the ego direction fits two views at a wrong depth, rarely several under varying speed).
     pub box_track_max_error_px: f64,
+    /// [`BoxTrackPolicy::Verified`]: in each frame, the points of admitted box tracks are kept to at most this
+    /// multiple of the points from tracks outside boxes that the frame sees (a down-weighting by numbers: box
+    /// points, which may belong to cars moving along the ego direction, never outvote the trusted ones when this
+    /// is at most 1).
+    pub box_track_max_ratio: f64,
     /// A frame whose static tracks moved less than this (median, pixels) since the last frame in motion counts
     /// as the ego car standing still: it keeps that frame's pose, triangulates nothing and is left out of the
     /// bundle adjustments (0 disables the test).
@@ -170,6 +176,7 @@ impl Default for SfmConfig {
             box_tracks: BoxTrackPolicy::Verified,
             box_track_min_views: 3,
             box_track_max_error_px: 1.0,
+            box_track_max_ratio: 1.0,
             stationary_max_flow_px: 0.4,
             stationary_min_tracks: 30,
             min_registration_inliers: 30,
@@ -230,6 +237,7 @@ impl SfmConfig {
             ("sfm.essential_min_flow_px (≥ 0)", self.essential_min_flow_px),
             ("sfm.init_min_flow_px (≥ 0)", self.init_min_flow_px),
             ("sfm.stationary_max_flow_px (≥ 0)", self.stationary_max_flow_px),
+            ("sfm.box_track_max_ratio (≥ 0)", self.box_track_max_ratio),
             ("sfm.window_outlier_factor (≥ 0)", self.window_outlier_factor),
         ] {
             if !(v.is_finite() && v >= 0.0) {

@@ -29,8 +29,13 @@ impl Solver<'_> {
         let mut pts = Vec::new();
         let mut frames_used = std::collections::BTreeSet::new();
         for f in 0..self.poses.len() {
-            let Some(pose) = self.poses[f] else { continue };
+            // A stationary frame would repeat its anchor's vote.
+            let (Some(pose), true) = (self.poses[f], self.moving(f)) else {
+                continue;
+            };
             for (j, p) in self.points.iter().enumerate() {
+                // Tracks outside boxes only: admitting box tracks that leave their box in some frames as road
+                // candidates made the scale worse on the urban scenes and the boxed KITTI frames (measured).
                 if p.status != PointStatus::Static || self.tracks[p.track].in_box {
                     continue;
                 }

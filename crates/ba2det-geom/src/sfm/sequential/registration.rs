@@ -143,7 +143,7 @@ impl Solver<'_> {
         // New points from tracks seen here.
         let tri_start = Instant::now();
         let tri = cfg.triangulation;
-        let verify_boxes = cfg.box_tracks == BoxTrackPolicy::Verified;
+        let mut box_candidates = Vec::new();
         for t in 0..self.tracks.len() {
             let track = &self.tracks[t];
             if track.point.is_some() || track.track.pixel(f).is_none() {
@@ -151,12 +151,46 @@ impl Solver<'_> {
             }
             if !track.in_box {
                 self.try_triangulate(t, &tri);
-            } else if verify_boxes && !track.demoted {
-                self.try_admit_box_track(t);
+            } else if !track.demoted {
+                box_candidates.push(t);
             }
+        }
+        if cfg.box_tracks == BoxTrackPolicy::Verified {
+            self.admit_box_tracks(f, box_candidates);
         }
         self.triangulation_s += tri_start.elapsed().as_secs_f64();
         Ok(false)
+    }
+
+    /// Tries the box tracks `candidates` seen in frame `f` for the static test, while the points of admitted box
+    /// tracks seen in `f` stay within [`crate::sfm::SfmConfig::box_track_max_ratio`] × those of tracks outside
+    /// boxes: box points never outvote the trusted ones. Candidates are tried in a fixed pseudo-random order, so
+    /// that the budget spreads over the boxes instead of filling the first one.
+    fn admit_box_tracks(&mut self, f: usize, mut candidates: Vec<usize>) {
+        let (mut outside, mut admitted) = (0usize, 0usize);
+        for p in &self.points {
+            let track = &self.tracks[p.track];
+            if track.track.pixel(f).is_some() {
+                if !track.in_box {
+                    outside += 1;
+                } else if track.admitted {
+                    admitted += 1;
+                }
+            }
+        }
+        let budget = (self.config.box_track_max_ratio * outside as f64) as usize;
+        if admitted >= budget {
+            return;
+        }
+        candidates.sort_by_key(|&t| (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        for t in candidates {
+            if admitted >= budget {
+                break;
+            }
+            if self.try_admit_box_track(t) {
+                admitted += 1;
+            }
+        }
     }
 }
 
