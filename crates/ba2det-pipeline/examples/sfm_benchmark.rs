@@ -6,7 +6,7 @@
 //!
 //! ```text
 //! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- [--seed 1 | --seeds 1,2,3] [--frames 100]
-//!     [--scene urban|stop] [--modes given,estimate] [--data DIR] [--render-only] [--out DIR] [--no-kitti]
+//!     [--scene urban|stop|traffic-jam] [--modes given,estimate] [--data DIR] [--render-only] [--out DIR] [--no-kitti]
 //!     [--kitti-boxes none,hand,hand-mask40,mask60] [--legacy] [--dense-probe N]
 //! ```
 //!
@@ -52,7 +52,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use ba2det_data::synth::{SynthConfig, generate_dataset};
+use ba2det_data::synth::{SceneKind, SynthConfig, generate_dataset};
 use ba2det_geom::Box2d;
 use ba2det_geom::sfm::{BoxTrackPolicy, PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{
@@ -86,6 +86,8 @@ enum Scene {
     Urban,
     /// Only the stop sequence: the ego car brakes to a standstill for about a third of the frames.
     Stop,
+    /// Dense stop-and-go traffic (`ba2det-cli synth --scene traffic-jam`).
+    TrafficJam,
 }
 
 /// The 2D boxes given with the KITTI odometry frames.
@@ -401,6 +403,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scene_name = match args.scene {
         Scene::Urban => "urban",
         Scene::Stop => "stop",
+        Scene::TrafficJam => "traffic-jam",
     };
     let mut rows = Vec::new();
     for &seed in &seeds {
@@ -412,7 +415,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let config = SynthConfig {
             seed,
             frames: args.frames,
-            sequences: usize::from(args.scene == Scene::Urban),
+            scene: if args.scene == Scene::TrafficJam {
+                SceneKind::TrafficJam
+            } else {
+                SceneKind::Urban
+            },
+            sequences: usize::from(args.scene != Scene::Stop),
             stop_sequence: args.scene == Scene::Stop,
             ..SynthConfig::default()
         };
