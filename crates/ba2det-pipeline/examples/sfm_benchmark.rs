@@ -7,7 +7,7 @@
 //! ```text
 //! cargo run --release -p ba2det-pipeline --example sfm_benchmark -- [--seed 1 | --seeds 1,2,3] [--frames 100]
 //!     [--scene urban|stop|traffic-jam] [--modes given,estimate] [--data DIR] [--render-only] [--out DIR] [--no-kitti]
-//!     [--kitti-boxes none,hand,hand-mask40,mask60] [--legacy] [--dense-probe N]
+//!     [--kitti-boxes none,hand,hand-mask40,mask60] [--legacy] [--verified-box-tracks] [--dense-probe N]
 //! ```
 //!
 //! It ends with one table: per sequence, frames registered (in the main segment), ATE after a similarity
@@ -133,6 +133,9 @@ struct Args {
     /// median flow ≥ 20 px).
     #[arg(long)]
     legacy: bool,
+    /// Box tracks that pass the static test join pose estimation (`box_tracks = "verified"`).
+    #[arg(long)]
+    verified_box_tracks: bool,
     /// Frames rendered.
     #[arg(long, default_value_t = 100)]
     frames: usize,
@@ -276,9 +279,14 @@ fn print_table(rows: &[Row], legacy: bool) {
 }
 
 /// The settings of a run: the defaults, or those before issue 20.
-fn sfm_config(mode: PoseMode, legacy: bool) -> SfmConfig {
+fn sfm_config(mode: PoseMode, legacy: bool, verified: bool) -> SfmConfig {
     let config = SfmConfig {
         pose_mode: mode,
+        box_tracks: if verified {
+            BoxTrackPolicy::Verified
+        } else {
+            BoxTrackPolicy::Excluded
+        },
         ..SfmConfig::default()
     };
     if legacy {
@@ -448,7 +456,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let inputs = open_sequences(&data, None)?;
         for input in &inputs {
             for mode in args.modes.iter().map(|&m| PoseMode::from(m)) {
-                let sfm = sfm_config(mode, args.legacy);
+                let sfm = sfm_config(mode, args.legacy, args.verified_box_tracks);
                 let dir = out.join(format!("{scene_name}-{seed}-{}-{mode:?}", input.name).to_lowercase());
                 std::fs::create_dir_all(&dir)?;
                 let report = reconstruct_sequence(input, &sfm, &dir, &|_, _| {})?;
@@ -489,7 +497,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 std::fs::create_dir_all(&dir)?;
                 let report = reconstruct_sequence(
                     &input,
-                    &sfm_config(PoseMode::Estimate, args.legacy),
+                    &sfm_config(PoseMode::Estimate, args.legacy, args.verified_box_tracks),
                     &dir,
                     &|_, _| {},
                 )?;

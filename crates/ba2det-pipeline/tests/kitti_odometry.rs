@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use ba2det_geom::Box2d;
-use ba2det_geom::sfm::{PoseMode, SfmConfig};
+use ba2det_geom::sfm::{BoxTrackPolicy, PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{SequenceInput, open_odometry, reconstruct_sequence};
 
 fn data_dir() -> Option<PathBuf> {
@@ -98,7 +98,11 @@ fn real_frames_with_boxes_masking_most_of_the_view_reconstruct_from_verified_box
     let mut input = first_frames(&open_odometry(&dir).unwrap(), 20);
     mask_sides(&mut input, 0.6);
     let out = tempfile::tempdir().unwrap();
-    let report = reconstruct_sequence(&input, &SfmConfig::default(), out.path(), &|_, _| {}).unwrap();
+    let config = SfmConfig {
+        box_tracks: BoxTrackPolicy::Verified,
+        ..SfmConfig::default()
+    };
+    let report = reconstruct_sequence(&input, &config, out.path(), &|_, _| {}).unwrap();
     let stats = report
         .stats
         .as_ref()

@@ -31,6 +31,9 @@ pub enum PoseMode {
 #[serde(rename_all = "snake_case")]
 pub enum BoxTrackPolicy {
     /// Never: poses come from the tracks outside boxes only (box tracks are triangulated against the final poses).
+    /// The default: on the first traffic-jam scenes the admitted box points (cars moving along the ego direction
+    /// pass the static test) made the camera-height scale worse (seed 1: 10 % → 52 %).
+    #[default]
     Excluded,
     /// After a static test: a box track is left out of the initial pair and becomes a point of pose estimation
     /// once it triangulates consistently over several frames in motion
@@ -38,8 +41,8 @@ pub enum BoxTrackPolicy {
     /// frame than [`SfmConfig::box_track_max_ratio`] × the points from outside boxes; after the first global
     /// adjustment, box points reprojecting worse than [`SfmConfig::dynamic_rmse_px`] are dropped and the poses
     /// re-adjusted without them. Parked and queued cars then carry parallax; cars moving with the ego car have
-    /// none and never pass.
-    #[default]
+    /// none and never pass. Rescues views that boxes mask for the most part (real KITTI frames with 60 % masked:
+    /// 51 of 51 frames registered instead of 29).
     Verified,
 }
 
@@ -173,7 +176,7 @@ impl Default for SfmConfig {
             init_min_inliers: 100,
             init_max_gap_frames: 14,
             init_ransac_iterations: 1000,
-            box_tracks: BoxTrackPolicy::Verified,
+            box_tracks: BoxTrackPolicy::Excluded,
             box_track_min_views: 3,
             box_track_max_error_px: 1.0,
             box_track_max_ratio: 1.0,

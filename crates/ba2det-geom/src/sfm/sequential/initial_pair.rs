@@ -222,10 +222,12 @@ mod tests {
         let turning = CameraFromWorld::from_parts(rotation_about_y(0.05), Vector3::new(0.0, 0.0, -1.0));
         let pa = project(&CameraFromWorld::identity(), &p);
         let straight = (project(&step, &p) - pa).norm();
+        let flow = (project(&turning, &p) - pa).norm();
         let compensated = rotation_compensated_parallax(&K, &turning.rotation(), &pa, &project(&turning, &p));
         assert!(
-            (compensated - straight).abs() < 0.1 * straight,
-            "parallax {compensated} px turning, {straight} px straight"
+            (compensated - straight).abs() < 0.2 * straight
+                && (compensated - straight).abs() < 0.5 * (flow - straight).abs(),
+            "parallax {compensated} px turning, {straight} px straight, flow {flow} px turning"
         );
     }
 }

@@ -12,7 +12,8 @@
 //!
 //! Tracks that fall inside a 2D box in any frame are not trusted: parked and queued cars carry much of the
 //! parallax in dense traffic, but cars moving with the ego car do not move in the image at all, and others move
-//! along their epipolar lines at a wrong depth. With [`crate::sfm::BoxTrackPolicy::Verified`] (the default) a box
+//! along their epipolar lines at a wrong depth. By default they take no part in pose estimation; with
+//! [`crate::sfm::BoxTrackPolicy::Verified`] a box
 //! track is left out of the initial pair and joins pose estimation only once it triangulates within
 //! [`SfmConfig::box_track_max_error_px`] from [`SfmConfig::box_track_min_views`] frames in motion; after the
 //! first global adjustment the box points it explains badly are dropped and the poses re-adjusted (estimate →

@@ -291,23 +291,29 @@ fn an_invalid_setting_skips_the_sequence_naming_the_field() {
 
 #[test]
 fn box_tracks_on_the_static_scene_join_pose_estimation_and_a_patch_moving_with_the_camera_does_not() {
-    // The texture slides 6 px per frame (static scene, camera moving); columns 200..300 show a texture that stays
+    // The texture slides 6 px per frame (static scene, camera moving); columns 240..300 show a texture that stays
     // put in the image (an object moving with the camera). Box 0 covers static scene, box 1 the moving patch.
     let still = texture(0.0);
     let frames: Vec<Vec<u8>> = (0..10)
         .map(|i| {
             let mut f = texture(6.0 * i as f64);
             for y in 0..200 {
-                f[y * 320 + 200..y * 320 + 300].copy_from_slice(&still[y * 320 + 200..y * 320 + 300]);
+                f[y * 320 + 240..y * 320 + 300].copy_from_slice(&still[y * 320 + 240..y * 320 + 300]);
             }
             f
         })
         .collect();
     let boxes = [
-        Box2d::new(20.0, 20.0, 120.0, 180.0),
-        Box2d::new(196.0, 0.0, 304.0, 199.0),
+        Box2d::new(20.0, 20.0, 80.0, 180.0),
+        Box2d::new(236.0, 0.0, 304.0, 199.0),
     ];
-    let mut sfm = SequentialSfm::new(camera(), SfmConfig::default());
+    // A 320 × 200 image has about a hundred cells of the detection grid outside the boxes.
+    let config = SfmConfig {
+        box_tracks: crate::sfm::BoxTrackPolicy::Verified,
+        init_min_inliers: 40,
+        ..SfmConfig::default()
+    };
+    let mut sfm = SequentialSfm::new(camera(), config);
     for f in &frames {
         sfm.add_frame(GrayImage::new(320, 200, f).unwrap(), &boxes, None)
             .unwrap();
@@ -318,12 +324,18 @@ fn box_tracks_on_the_static_scene_join_pose_estimation_and_a_patch_moving_with_t
     let stats = &result.stats;
     assert_eq!(stats.registered, 10, "{stats:?}");
     assert!(stats.box_tracks.pose_points >= 20, "{:?}", stats.box_tracks);
+    // Tracks on the patch stay put in the image: none of them may become a static point (box 1's 4 px margins
+    // show the sliding scene, whose tracks there are static and move).
     let static_on_patch = result
         .reconstruction
         .points
         .iter()
         .filter(|p| p.status != crate::PointStatus::Dynamic)
         .filter(|p| p.observations.iter().any(|o| o.box_index == Some(1)))
+        .filter(|p| {
+            let xs = p.observations.iter().map(|o| o.pixel.x);
+            xs.clone().fold(f64::MIN, f64::max) - xs.fold(f64::MAX, f64::min) < 3.0
+        })
         .count();
     assert_eq!(static_on_patch, 0, "{:?}", stats.box_tracks);
 }
