@@ -48,7 +48,7 @@ pub enum BoxTrackPolicy {
 
 /// Settings of [`crate::sfm::SequentialSfm`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SfmConfig {
     /// Poses given or estimated.
     pub pose_mode: PoseMode,
@@ -276,7 +276,7 @@ impl SfmConfig {
 /// expressed in the camera that sees it. A first RANSAC pass fits all of them; a second one keeps to the
 /// corridor straight ahead, where the road is free of curbs and sidewalks.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct GroundFitConfig {
     /// Road candidates lie more than this fraction of the image height below the principal point.
     pub roi_below_centre_frac: f64,

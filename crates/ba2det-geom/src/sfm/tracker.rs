@@ -58,7 +58,7 @@ impl<'a> GrayImage<'a> {
 
 /// Settings of the KLT tracker.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct KltConfig {
     /// Side of the detection grid cells, pixels; at most one new corner per empty cell.
     pub cell_size: u32,

@@ -85,6 +85,7 @@ impl Ba2detConfig {
                 self.gt_fraction
             ));
         }
+        self.sfm.validate().map_err(|e| format!("sfm: {e}"))?;
         self.gba.model.validate().map_err(|e| format!("gba.model: {e}"))?;
         let boxfit = &self.pseudo.boxfit;
         boxfit
@@ -117,6 +118,12 @@ impl Ba2detConfig {
                 .object_ba
                 .validate()
                 .map_err(|e| format!("{section}.object_ba: {e}"))?;
+            if !(0.0..=50.0).contains(&refine.gate_edge_tolerance_px) {
+                return Err(format!(
+                    "{section}.gate_edge_tolerance_px must lie in [0, 50], got {}",
+                    refine.gate_edge_tolerance_px
+                ));
+            }
         }
         self.detector.validate()
     }
@@ -174,6 +181,32 @@ mod tests {
         config.gba.min_agreement = 1.5;
         let err = config.validate().unwrap_err();
         assert!(err.contains("gba.min_agreement") && err.contains("1.5"), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_sfm_key_or_a_bad_sfm_value_or_gate_tolerance_is_refused_naming_file_and_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.toml");
+        std::fs::write(&path, "[sfm]\ncamera_hieght_m = 1.5\n").unwrap();
+        let err = Ba2detConfig::from_toml_file(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("run.toml") && err.contains("camera_hieght_m"),
+            "{err}"
+        );
+        std::fs::write(&path, "[sfm.klt]\ncel_size = 8\n").unwrap();
+        let err = Ba2detConfig::from_toml_file(&path).unwrap_err().to_string();
+        assert!(err.contains("cel_size"), "{err}");
+        let mut config = Ba2detConfig::default();
+        config.sfm.essential_threshold_px = -1.0;
+        let err = config.validate().unwrap_err();
+        assert!(
+            err.contains("sfm") && err.contains("essential_threshold_px"),
+            "{err}"
+        );
+        let mut config = Ba2detConfig::default();
+        config.retrain.refine.gate_edge_tolerance_px = -2.0;
+        let err = config.validate().unwrap_err();
+        assert!(err.contains("retrain.refine.gate_edge_tolerance_px"), "{err}");
     }
 
     #[test]
