@@ -448,10 +448,9 @@ mod tests {
         assert!(err.to_string().contains("/nonexistent/000001.png"), "{err}");
     }
 
-    #[test]
-    fn prefetched_batches_are_the_synchronous_ones_in_the_same_order_and_stopping_stops() {
-        let dir = tempfile::tempdir().unwrap();
-        let dataset = ba2det_data::synth::render_and_open(&dir.path().join("data"), 1, 1, 5, 0.25).unwrap();
+    /// `frames` rendered frames at scale 0.25 under `dir`, and a 128 × 64 detector for them.
+    fn tiny_frames(dir: &Path, frames: usize) -> (crate::DetectionDataset, DetectorConfig) {
+        let dataset = ba2det_data::synth::render_and_open(&dir.join("data"), 1, 1, frames, 0.25).unwrap();
         let frames =
             crate::DetectionDataset::from_tracking(&dataset, &dataset.sequence_names(), 1, false).unwrap();
         let model = DetectorConfig {
@@ -459,6 +458,13 @@ mod tests {
             input_height: 64,
             ..DetectorConfig::default()
         };
+        (frames, model)
+    }
+
+    #[test]
+    fn prefetched_batches_are_the_synchronous_ones_in_the_same_order_and_stopping_stops() {
+        let dir = tempfile::tempdir().unwrap();
+        let (frames, model) = tiny_frames(dir.path(), 5);
         let batcher = DetectionBatcher::new(model, DataConfig::default());
         let order = [4, 0, 3, 1, 2];
         let seed_of = |i: usize| 7 + i as u64;
@@ -486,14 +492,7 @@ mod tests {
     #[test]
     fn cached_images_give_the_same_items_and_the_budget_is_kept() {
         let dir = tempfile::tempdir().unwrap();
-        let dataset = ba2det_data::synth::render_and_open(&dir.path().join("data"), 1, 1, 3, 0.25).unwrap();
-        let frames =
-            crate::DetectionDataset::from_tracking(&dataset, &dataset.sequence_names(), 1, false).unwrap();
-        let model = DetectorConfig {
-            input_width: 128,
-            input_height: 64,
-            ..DetectorConfig::default()
-        };
+        let (frames, model) = tiny_frames(dir.path(), 3);
         let uncached = DetectionBatcher::new(
             model.clone(),
             DataConfig {

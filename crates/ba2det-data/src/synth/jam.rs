@@ -221,7 +221,6 @@ pub(crate) fn build_vehicles(
 
 #[cfg(test)]
 mod tests {
-    use ba2det_geom::iou::bev_intersection;
     use nalgebra::Vector3;
 
     use crate::synth::{SceneKind, SequenceGenerator, SynthConfig, generate_dataset};
@@ -373,21 +372,7 @@ mod tests {
         let g = SequenceGenerator::new(&jam(2, 100, 0.25), 0).unwrap();
         let tracks = g.tracks();
         assert!(tracks.len() > 40, "{} tracks", tracks.len());
-        for i in (0..100).step_by(9) {
-            let boxes: Vec<_> = tracks
-                .iter()
-                .map(|t| g.box_in_world(t.track_id, i).unwrap())
-                .collect();
-            for a in 0..boxes.len() {
-                for b in a + 1..boxes.len() {
-                    let overlap = bev_intersection(&boxes[a], &boxes[b]);
-                    assert!(
-                        overlap < 1e-9,
-                        "frame {i}: tracks {a} and {b} overlap by {overlap} m²"
-                    );
-                }
-            }
-        }
+        crate::synth::tests::assert_no_overlap_in_3d(&g, (0..100).step_by(9));
     }
 
     #[test]

@@ -99,7 +99,13 @@ fn vehicles_never_overlap_in_3d() {
         "{} tracks",
         tracks.len()
     );
-    for i in [0, 20, 40, 59] {
+    assert_no_overlap_in_3d(&g, [0, 20, 40, 59]);
+}
+
+/// Asserts that no two of `g`'s tracks overlap in the bird's-eye view in any of `frames`.
+pub(super) fn assert_no_overlap_in_3d(g: &SequenceGenerator, frames: impl IntoIterator<Item = usize>) {
+    let tracks = g.tracks();
+    for i in frames {
         let boxes: Vec<_> = tracks
             .iter()
             .map(|t| g.box_in_world(t.track_id, i).unwrap())
