@@ -30,6 +30,7 @@ pub mod box3d;
 pub mod boxfit;
 pub mod camera;
 pub mod cluster;
+pub mod contact;
 mod error;
 pub mod ground;
 pub mod iou;

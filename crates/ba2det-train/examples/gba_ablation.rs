@@ -82,6 +82,20 @@ struct Args {
     /// with the metric scale from the camera height, as on real video without poses.
     #[arg(long)]
     no_poses: bool,
+    /// Keeps a rendered dataset already in `OUT/SEED/data` and the run's cached reconstructions (for tuning the
+    /// labelling after the reconstruction).
+    #[arg(long)]
+    reuse: bool,
+    /// Compares projections scaled by the renderer's silhouette ratio 0.966 × 0.936
+    /// (`AgreementConfig::silhouette_scale`; measured by ba2det-pipeline's `examples/box_projection_bias`).
+    #[arg(long)]
+    silhouette: bool,
+    /// A run config (TOML, `Ba2detConfig`) to start from instead of the defaults; the other flags apply on top.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Switches the ground-contact candidates off (`[pseudo.contact] enabled = false`).
+    #[arg(long)]
+    no_contact: bool,
 }
 
 type Error = Box<dyn std::error::Error>;
@@ -138,7 +152,12 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         scene,
         ..SynthConfig::default()
     };
-    generate_dataset(&synth, &data, &mut |_| {})?;
+    if !(args.reuse && data.join("label_02").is_dir()) {
+        if data.is_dir() {
+            std::fs::remove_dir_all(&data)?;
+        }
+        generate_dataset(&synth, &data, &mut |_| {})?;
+    }
     if args.no_poses {
         let poses = data.join("poses");
         if poses.is_dir() {
@@ -147,7 +166,10 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     }
     let names = TrackingDataset::open(&data)?.sequence_names();
     let render_s = start.elapsed().as_secs_f64();
-    let mut config = Ba2detConfig::default();
+    let mut config = match &args.config {
+        Some(path) => Ba2detConfig::from_toml_file(path)?,
+        None => Ba2detConfig::default(),
+    };
     config.detector.data.train_sequences = names.clone();
     if let Some(a) = min_agreement {
         config.gba.min_agreement = a;
@@ -168,11 +190,17 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     if args.no_select {
         config.gba.select_by_agreement = false;
     }
+    if args.silhouette {
+        config.pseudo.boxfit.agreement.silhouette_scale = [0.966, 0.936];
+    }
+    if args.no_contact {
+        config.pseudo.contact.enabled = false;
+    }
     if args.no_refine_learned {
         config.gba.refine_learned = false;
     }
     let options = StageOptions {
-        fresh: true,
+        fresh: !args.reuse,
         ..StageOptions::default()
     };
     let summary = run_gba(&run, &data, &config, &ba2det_train::default_device(), &options)?;
@@ -204,6 +232,16 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
             Ok(pseudo_label(name, &recon, &frames, &fitted_config)?.labels)
         },
     )?;
+    let gt = ba2det_eval::labels::read_ground_truth(&data, &names)?;
+    let scoring = ba2det_eval::labels::LabelScoring {
+        max_distance: 50.0,
+        far_distance: 75.0,
+    };
+    let all = ba2det_eval::labels::label_set_quality(&gt, &layout.gba_labels(), &names, &scoring)?;
+    println!(
+        "  RUN/pseudo, all cars ≤ 50 m: recall {:.3} (static {:.3}, moving {:.3}) at precision {:.3} ({} labels, {} GT)",
+        all.recall, all.recall_static, all.recall_moving, all.precision, all.labels, all.gt
+    );
     for (what, (recall, precision, n, gt)) in [
         ("box fit only (complete)", boxfit),
         ("box fit + G_θ", learned),

@@ -2,6 +2,7 @@
 
 use ba2det_geom::boxfit::BoxFitConfig;
 use ba2det_geom::cluster::ClusterConfig;
+use ba2det_geom::contact::ContactConfig;
 use ba2det_geom::track2d::Track2dConfig;
 use serde::{Deserialize, Serialize};
 
@@ -29,6 +30,9 @@ pub struct PseudoConfig {
     pub boxfit: BoxFitConfig,
     /// Label-file policy for incomplete clusters.
     pub incomplete: IncompletePolicy,
+    /// Ground-contact candidates for the objects box fitting left incomplete or 2D-only (`[pseudo.contact]`):
+    /// computed here, written by the `gba` stage's final label set.
+    pub contact: ContactConfig,
 }
 
 impl Default for PseudoConfig {
@@ -40,6 +44,7 @@ impl Default for PseudoConfig {
             cluster: ClusterConfig::default(),
             boxfit: BoxFitConfig::default(),
             incomplete: IncompletePolicy::TwoDOnly,
+            contact: ContactConfig::default(),
         }
     }
 }

@@ -11,12 +11,17 @@ use nalgebra::Point2;
 use super::run::{FrameLabels, Provenance, PseudoLabels};
 use crate::PipelineError;
 
+/// Colour of the static ground-contact candidates.
+const YELLOW: Rgb<u8> = Rgb([240, 220, 40]);
+
 /// Largest side of the picture, pixels.
 const MAX_SIDE_PX: f64 = 1400.0;
 
 /// Draws, in the world x–z plane: all points (dim grey; ground green), each object's cluster in its own colour,
-/// the fitted boxes (white: complete, grey: incomplete), the ground-truth boxes where given (green, every 5th
-/// frame of each track; for the picture only), and the camera trajectory (magenta).
+/// the labels by source (white: complete box fit, grey: incomplete box fit, cyan: G_θ, yellow: static
+/// ground-contact candidate, orange: a moving object's trajectory, every 5th frame), the ground-truth boxes
+/// where given (green, every 5th frame of each track; for the picture only), and the camera trajectory
+/// (magenta).
 ///
 /// # Errors
 /// [`PipelineError::Picture`] when the reconstruction has no registered frame or the canvas cannot be made.
@@ -56,12 +61,23 @@ pub fn draw_bev(
             }
         }
     }
-    let fitted: Vec<(&Box3d, Provenance)> = result
+    let mut fitted: Vec<(&Box3d, Provenance)> = result
         .provenance
         .objects
         .iter()
+        .filter(|o| o.provenance != Provenance::Tracked)
         .filter_map(|o| o.box_in_world.as_ref().map(|b| (b, o.provenance)))
         .collect();
+    for (record, contact) in result.provenance.objects.iter().zip(&result.contacts) {
+        if let (Provenance::Tracked, Some(c)) = (record.provenance, contact) {
+            fitted.extend(
+                c.boxes_in_world
+                    .iter()
+                    .step_by(5)
+                    .map(|(_, b)| (b, Provenance::Tracked)),
+            );
+        }
+    }
     let (mut x0, mut x1, mut z0, mut z1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     let mut extend = |x: f64, z: f64| {
         x0 = x0.min(x);
@@ -102,19 +118,31 @@ pub fn draw_bev(
         canvas.draw_footprint(b, viz::GREEN);
     }
     for (b, provenance) in &fitted {
-        let color = if *provenance == Provenance::Complete {
-            viz::WHITE
-        } else {
-            viz::GREY
+        let color = match provenance {
+            Provenance::Complete | Provenance::GroundTruth => viz::WHITE,
+            Provenance::Learned => viz::CYAN,
+            Provenance::Contact => YELLOW,
+            Provenance::Tracked => viz::ORANGE,
+            _ => viz::GREY,
         };
         canvas.draw_footprint(b, color);
     }
     canvas.draw_polyline(&centres, viz::MAGENTA, 2);
     let mut image = canvas.into_image();
     let counts = result.provenance.counts;
+    let count = |p: Provenance| result.provenance.objects.iter().filter(|o| o.provenance == p).count();
     let legend = format!(
-        "{}: complete {} (white)  incomplete {} (grey)  2D-only {}  moving {}  rejected {}  | GT green",
-        result.provenance.sequence, counts[0], counts[1], counts[2], counts[3], counts[4]
+        "{}: complete {} (white)  incomplete {} (grey)  2D-only {}  moving {}  rejected {}  | G_θ {} (cyan)  \
+         contact {} (yellow)  tracked {} (orange)  | GT green",
+        result.provenance.sequence,
+        counts[0],
+        counts[1],
+        counts[2],
+        counts[3],
+        counts[4],
+        count(Provenance::Learned),
+        count(Provenance::Contact),
+        count(Provenance::Tracked)
     );
     viz::draw_label(&mut image, &legend, 6, 6, 14, viz::WHITE, viz::DARK)
         .map_err(|e| picture_error(e.to_string()))?;

@@ -9,6 +9,9 @@ use ba2det_data::kitti::tracking::write_tracking_labels;
 use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject};
 use ba2det_geom::boxfit::{FittedBox, fit_objects};
 use ba2det_geom::cluster::{ClusterOutcome, ObjectCluster, double_cluster};
+use ba2det_geom::contact::{
+    ContactFit, ContactMotion, ContactObservation, ContactRejection, fit_track, hidden_edges,
+};
 use ba2det_geom::pose::CameraFromCamera;
 use ba2det_geom::track2d::{BoxRef, LabelledBox, link_tracks};
 use ba2det_geom::{Box3d, Dimensions, Reconstruction};
@@ -47,6 +50,50 @@ pub enum Provenance {
     Learned,
     /// The dataset's 3D ground truth (semi-supervised sequences of the `gba` stage).
     GroundTruth,
+    /// A static ground-contact candidate ([`ba2det_geom::contact`]) that agreed with the 2D boxes (written by the
+    /// `gba` stage; never by [`pseudo_label`]).
+    Contact,
+    /// A moving object's ground-contact trajectory, one box per frame (written by the `gba` stage).
+    Tracked,
+}
+
+/// What the ground-contact candidate of an object concluded.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContactVerdict {
+    /// The model that explained the track; `None` when neither did.
+    pub motion: Option<ContactMotion>,
+    /// Its agreement with the 2D boxes (trimmed mean IoU).
+    pub agreement: Option<f64>,
+    /// What the static model reached.
+    pub static_agreement: Option<f64>,
+    /// Distance travelled, metres (moving model).
+    pub travel_m: f64,
+    /// Why there is no candidate.
+    pub rejection: Option<ContactRejection>,
+}
+
+impl ContactVerdict {
+    fn of(fit: &Result<ContactFit, ContactRejection>) -> Self {
+        match fit {
+            Ok(f) => Self {
+                motion: Some(f.motion),
+                agreement: Some(f.agreement),
+                static_agreement: f.static_agreement,
+                travel_m: f.travel_m,
+                rejection: None,
+            },
+            Err(r) => Self {
+                motion: None,
+                agreement: None,
+                static_agreement: match r {
+                    ContactRejection::Disagrees { static_agreement, .. } => *static_agreement,
+                    _ => None,
+                },
+                travel_m: 0.0,
+                rejection: Some(*r),
+            },
+        }
+    }
 }
 
 /// The provenance record of one object.
@@ -76,6 +123,9 @@ pub struct ObjectProvenance {
     pub observed: Option<Dimensions>,
     /// The fitted box in the world frame of the reconstruction.
     pub box_in_world: Option<Box3d>,
+    /// The ground-contact candidate's verdict (objects box fitting did not complete; `None`: not tried).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact: Option<ContactVerdict>,
 }
 
 /// The provenance file of one sequence.
@@ -104,6 +154,8 @@ pub struct PseudoLabels {
     pub objects: Vec<ObjectCluster>,
     /// The fitted box of each object, when it has one.
     pub fits: Vec<Option<FittedBox>>,
+    /// The ground-contact candidate of each object, when one agreed with its 2D boxes.
+    pub contacts: Vec<Option<ContactFit>>,
 }
 
 fn is_dont_care(object: &KittiObject) -> bool {
@@ -162,10 +214,53 @@ pub fn pseudo_label(
         &config.boxfit.priors,
     );
     let fits = fit_objects(reconstruction, &objects, &boxes_per_frame, &config.boxfit);
+    let contact_results: Vec<Option<Result<ContactFit, ContactRejection>>> = objects
+        .iter()
+        .zip(&fits)
+        .map(|(object, fit)| {
+            let prior = config.boxfit.priors.get(&object.class)?;
+            let wanted = config.contact.enabled && !fit.as_ref().is_some_and(|f| f.complete);
+            wanted.then(|| {
+                let observations: Vec<ContactObservation> = object
+                    .boxes
+                    .iter()
+                    .filter_map(|b| {
+                        let frame = frames.get(b.frame)?;
+                        let label = &frame.labels.get(b.box_index)?.object;
+                        let others = frame
+                            .labels
+                            .iter()
+                            .enumerate()
+                            .filter(|(k, _)| *k != b.box_index)
+                            .map(|(_, l)| &l.object.bbox);
+                        Some(ContactObservation {
+                            frame: b.frame,
+                            bbox: label.bbox,
+                            occluded: matches!(label.occluded, 1 | 2),
+                            hidden_edges: hidden_edges(&label.bbox, others, 2.0),
+                        })
+                    })
+                    .collect();
+                let points: Vec<nalgebra::Point3<f64>> = object
+                    .points
+                    .iter()
+                    .map(|&p| reconstruction.points[p].position_in_world)
+                    .collect();
+                fit_track(
+                    reconstruction,
+                    &observations,
+                    &points,
+                    prior,
+                    &config.boxfit.agreement,
+                    &config.contact,
+                )
+            })
+        })
+        .collect();
 
     let mut records = Vec::with_capacity(objects.len());
     let mut owner: HashMap<BoxRef, usize> = HashMap::new();
-    for (object, fit) in objects.iter().zip(&fits) {
+    for ((object, fit), contact) in objects.iter().zip(&fits).zip(&contact_results) {
         for b in &object.boxes {
             owner.insert(*b, object.id);
         }
@@ -194,6 +289,7 @@ pub fn pseudo_label(
             yaw_modulo_pi: fit.map(|f| f.yaw_modulo_pi),
             observed: fit.map(|f| f.observed),
             box_in_world: fit.map(|f| f.box_in_world),
+            contact: contact.as_ref().map(ContactVerdict::of),
         });
     }
 
@@ -250,11 +346,16 @@ pub fn pseudo_label(
         counts,
         objects: records,
     };
+    let contacts = contact_results
+        .into_iter()
+        .map(|c| c.and_then(Result::ok))
+        .collect();
     Ok(PseudoLabels {
         labels,
         provenance,
         objects,
         fits,
+        contacts,
     })
 }
 

@@ -155,3 +155,33 @@ pub(super) fn choose_box(
         _ => candidates.first().map(|(l, _)| *l),
     }
 }
+
+/// `learned` (indexed like the clustering's objects) with the static ground-contact candidates of `sequence` in
+/// place: a candidate fills an object nothing else completed, and replaces a completion that agrees less well
+/// with the 2D boxes. Complete box fits keep their box (they are never in `learned`).
+pub fn with_contacts(sequence: &LabelledSequence, mut learned: Vec<Option<LearnedBox>>) -> Vec<Option<LearnedBox>> {
+    let records = &sequence.result.provenance.objects;
+    for (i, contact) in sequence.result.contacts.iter().enumerate() {
+        let (Some(c), Some(record)) = (contact, records.get(i)) else {
+            continue;
+        };
+        if c.motion != ba2det_geom::contact::ContactMotion::Static || record.provenance == Provenance::Complete {
+            continue;
+        }
+        let Some(&(_, box_in_world)) = c.boxes_in_world.first() else {
+            continue;
+        };
+        let candidate = LearnedBox {
+            box_in_world,
+            confidence: 0.0,
+            agreement: Some(c.agreement),
+            source: CompletionSource::Contact,
+        };
+        match learned.get_mut(i) {
+            Some(slot @ None) => *slot = Some(candidate),
+            Some(Some(l)) if l.agreement.is_none_or(|a| a < c.agreement) => *l = candidate,
+            _ => {}
+        }
+    }
+    learned
+}

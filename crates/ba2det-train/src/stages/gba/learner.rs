@@ -250,6 +250,8 @@ pub enum CompletionSource {
     Learner,
     /// The object's own prior-completed box fit, which agreed better with the 2D boxes than G_θ's box.
     BoxFit,
+    /// The object's static ground-contact candidate ([`ba2det_geom::contact`]), which agreed best.
+    Contact,
 }
 
 /// A completed object's box: world frame, with G_θ's confidence and its agreement with the 2D boxes.

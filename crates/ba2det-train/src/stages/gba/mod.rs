@@ -24,6 +24,7 @@ mod cache;
 mod completion;
 mod config;
 pub mod evidence;
+pub mod funnel;
 pub mod learner;
 pub mod occlusion;
 pub mod output;
@@ -50,7 +51,7 @@ use super::split::{detector_split, gt_sequences};
 use super::{Ba2detConfig, RunLayout, StageOptions};
 use crate::TrainError;
 
-pub use self::completion::complete_sequence;
+pub use self::completion::{complete_sequence, with_contacts};
 pub use self::config::{GbaConfig, GbaMode};
 pub use self::sequence::{LabelledSequence, complete_objects};
 pub use self::summary::{GbaSummary, GbaTimings, LearnerStatus};
@@ -59,6 +60,8 @@ pub use self::summary::{GbaSummary, GbaTimings, LearnerStatus};
 pub const TRAINING_FILE: &str = "training.json";
 /// File of the stage's metrics inside `RUN/gba`.
 pub const METRICS_FILE: &str = "metrics.json";
+/// File of the label funnel inside `RUN/gba` (datasets with 3D ground truth: [`funnel`]).
+pub const FUNNEL_FILE: &str = "funnel.json";
 
 /// Runs the `gba` stage on the training sequences of `data` into `run` (see the module docs).
 ///
@@ -100,10 +103,12 @@ pub fn run_gba(
         completion: (0, 0),
         timings,
         labels: layout.gba_labels(),
+        funnel: None,
     };
 
     // Pass 1: ground truth, or reconstruction + clustering + box fit, per sequence.
     let mut labelled: Vec<LabelledSequence> = Vec::new();
+    let mut metas = Vec::new();
     for name in &train {
         let sequence: Sequence = match dataset.load_sequence(name) {
             Ok(s) => s,
@@ -153,6 +158,7 @@ pub fn run_gba(
         let modulo_pi = fitted_tracks(&result, write_incomplete);
         write_boxfit_set(&layout, &reconstruction, &result, &frames, &modulo_pi)?;
         summary.boxfit_counts += ProvenanceCounts::of(&result.provenance.objects);
+        metas.push(sequence.meta.clone());
         labelled.push(LabelledSequence {
             name: name.clone(),
             frames,
@@ -168,7 +174,8 @@ pub fn run_gba(
 
     // Pass 3: completion and the final label set.
     let t = Instant::now();
-    for sequence in &labelled {
+    let mut funnel = funnel::FunnelReport::default();
+    for (sequence, meta) in labelled.iter().zip(&metas) {
         let (learned, asked) = match &learner {
             Some((model, model_config)) => complete_sequence(
                 sequence,
@@ -180,10 +187,20 @@ pub fn run_gba(
             )?,
             None => (vec![None; sequence.result.provenance.objects.len()], 0),
         };
+        let learned = with_contacts(sequence, learned);
         summary.completion.0 += asked;
         summary.completion.1 += learned.iter().flatten().count();
         let counts = write_final_set(&layout, sequence, &learned, write_incomplete)?;
         summary.final_counts += counts;
+        let (result, _, _) = output::with_learned_boxes(sequence, &learned, write_incomplete);
+        if let Some(f) = funnel::sequence_funnel(sequence, &result, meta.as_ref()) {
+            funnel.total += &f;
+            funnel.sequences.insert(sequence.name.clone(), f);
+        }
+    }
+    if !funnel.sequences.is_empty() {
+        write_json_atomic(&layout.gba_dir().join(FUNNEL_FILE), &funnel)?;
+        summary.funnel = Some(funnel);
     }
     timings.completion_s = t.elapsed().as_secs_f64();
     summary.labels_3d = output::count_3d_lines(&layout, &summary.sequences)?;

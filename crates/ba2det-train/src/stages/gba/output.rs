@@ -10,6 +10,7 @@ use std::collections::{BTreeSet, HashMap};
 
 use ba2det_data::io::write_json_atomic;
 use ba2det_data::kitti::{KittiObject, ObjectClass, TrackedObject};
+use ba2det_geom::contact::{ContactFit, ContactMotion};
 use ba2det_geom::pose::CameraFromCamera;
 use ba2det_geom::track2d::BoxRef;
 use ba2det_pipeline::labels::{read_label_set, write_label_set};
@@ -40,6 +41,12 @@ pub struct ProvenanceCounts {
     pub rejected: usize,
     /// Objects with their 3D ground truth.
     pub ground_truth: usize,
+    /// Static ground-contact candidates.
+    #[serde(default)]
+    pub contact: usize,
+    /// Moving objects with a ground-contact trajectory.
+    #[serde(default)]
+    pub tracked: usize,
 }
 
 impl ProvenanceCounts {
@@ -61,6 +68,8 @@ impl ProvenanceCounts {
             Provenance::Moving => self.moving += 1,
             Provenance::Rejected => self.rejected += 1,
             Provenance::GroundTruth => self.ground_truth += 1,
+            Provenance::Contact => self.contact += 1,
+            Provenance::Tracked => self.tracked += 1,
         }
     }
 }
@@ -74,6 +83,8 @@ impl std::ops::AddAssign for ProvenanceCounts {
         self.moving += o.moving;
         self.rejected += o.rejected;
         self.ground_truth += o.ground_truth;
+        self.contact += o.contact;
+        self.tracked += o.tracked;
     }
 }
 
@@ -81,10 +92,13 @@ impl std::fmt::Display for ProvenanceCounts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "complete {} / incomplete {} / learned {} / 2D-only {} / moving {} / rejected {} / ground truth {}",
+            "complete {} / incomplete {} / learned {} / contact {} / tracked {} / 2D-only {} / moving {} / \
+             rejected {} / ground truth {}",
             self.complete,
             self.incomplete,
             self.learned,
+            self.contact,
+            self.tracked,
             self.two_d_only,
             self.moving,
             self.rejected,
@@ -255,7 +269,11 @@ pub fn with_learned_boxes(
                     boxfit_provenance: before,
                     learned: *l,
                 });
-                record.provenance = Provenance::Learned;
+                record.provenance = if l.source == super::learner::CompletionSource::Contact {
+                    Provenance::Contact
+                } else {
+                    Provenance::Learned
+                };
                 record.box_in_world = Some(l.box_in_world);
                 record.yaw_modulo_pi = Some(true);
                 modulo_pi.insert(record.track_id);
@@ -267,6 +285,26 @@ pub fn with_learned_boxes(
                 modulo_pi.insert(record.track_id);
             }
             _ => {}
+        }
+    }
+    // Moving objects' trajectories: one box per frame, for objects nothing else gave a 3D box.
+    let mut tracked: Vec<Option<&ContactFit>> = vec![None; result.objects.len()];
+    for (o, record) in result.provenance.objects.iter_mut().enumerate() {
+        let written = match record.provenance {
+            Provenance::Complete | Provenance::Learned | Provenance::Contact => true,
+            Provenance::Incomplete => write_incomplete,
+            _ => false,
+        };
+        if let (false, Some(Some(c))) = (written, sequence.result.contacts.get(o))
+            && c.motion == ContactMotion::Moving
+        {
+            record.provenance = Provenance::Tracked;
+            record.box_in_world = None;
+            record.yaw_modulo_pi = Some(c.yaw_modulo_pi);
+            if c.yaw_modulo_pi {
+                modulo_pi.insert(record.track_id);
+            }
+            tracked[o] = Some(c);
         }
     }
     let mut k = 0usize;
@@ -285,14 +323,18 @@ pub fn with_learned_boxes(
             }) else {
                 continue;
             };
-            let (Some(l), Some(pose), Some(label)) = (
-                learned.get(o).copied().flatten(),
-                camera_from_world,
-                result.labels.get_mut(line),
-            ) else {
+            let box_in_world = match (learned.get(o).copied().flatten(), tracked[o]) {
+                (Some(l), _) => l.box_in_world,
+                (None, Some(c)) => match c.box_at(i) {
+                    Some(b) => *b,
+                    None => continue,
+                },
+                (None, None) => continue,
+            };
+            let (Some(pose), Some(label)) = (camera_from_world, result.labels.get_mut(line)) else {
                 continue;
             };
-            let box_in_camera = l.box_in_world.transformed(&pose);
+            let box_in_camera = box_in_world.transformed(&pose);
             label.object = KittiObject {
                 truncated: input.object.truncated,
                 occluded: input.object.occluded,

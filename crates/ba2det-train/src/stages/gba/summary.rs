@@ -70,6 +70,9 @@ pub struct GbaSummary {
     pub timings: GbaTimings,
     /// `RUN/pseudo`.
     pub labels: PathBuf,
+    /// The label funnel against the hidden 3D ground truth, when the dataset has it (`RUN/gba/funnel.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub funnel: Option<super::funnel::FunnelReport>,
 }
 
 impl std::fmt::Display for GbaSummary {
@@ -117,6 +120,9 @@ impl std::fmt::Display for GbaSummary {
             "  completion: {} of {} incomplete objects confident; final: {}; {} 3D label lines",
             self.completion.1, self.completion.0, self.final_counts, self.labels_3d.1
         )?;
+        if let Some(funnel) = &self.funnel {
+            write!(f, "{funnel}")?;
+        }
         write!(
             f,
             "  time: reconstruction {:.0} s, clustering {:.1} s, training {:.0} s, completion {:.1} s, total {:.0} s",

@@ -148,12 +148,19 @@ fn with_learned_boxes_puts_the_g_theta_box_in_every_line_of_the_object() {
             "frame {i}: {got:?} vs {expected:?}"
         );
     }
-    // The other lines are the box fit's.
+    // The other lines are the box fit's, except those of moving objects with a ground-contact trajectory.
+    let tracked: std::collections::BTreeSet<i64> = result
+        .provenance
+        .objects
+        .iter()
+        .filter(|r| r.provenance == Provenance::Tracked)
+        .map(|r| r.track_id)
+        .collect();
     let untouched = result
         .labels
         .iter()
         .zip(&sequence.result.labels)
-        .filter(|(a, _)| a.track_id != track)
+        .filter(|(a, _)| a.track_id != track && !tracked.contains(&a.track_id))
         .all(|(a, b)| a == b);
     assert!(untouched);
 }

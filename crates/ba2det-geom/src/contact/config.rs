@@ -1,0 +1,179 @@
+//! Settings of the ground-contact candidates ([`super::fit_track`]).
+
+use serde::{Deserialize, Serialize};
+
+use crate::GeometryError;
+
+/// Settings of [`super::fit_track`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ContactConfig {
+    /// Whether candidates are computed at all.
+    pub enabled: bool,
+    /// Fewer usable 2D boxes (registered frame, at least `min_box_height_px` tall) than this give no candidate.
+    pub min_boxes: usize,
+    /// Fewer 2D boxes that show the whole object (not marked occluded, no edge hidden by a nearer object or at
+    /// the image border) than this give no candidate: boxes that only bound the object leave it undetermined.
+    pub min_clear_boxes: usize,
+    /// An object with at least this many cluster points needs no unoccluded box (its points hold the box).
+    pub min_points_for_occluded: usize,
+    /// Standard deviation of a cluster point's distance outside the static box's footprint, metres.
+    pub point_sigma_m: f64,
+    /// 2D boxes lower than this are not used, pixels.
+    pub min_box_height_px: f64,
+    /// Edge errors up to this many pixels cost quadratically, larger ones linearly (Huber), pixels.
+    pub edge_huber_px: f64,
+    /// A 2D box edge nearer than this to the image border is truncated: it only bounds the projection, pixels.
+    pub border_margin_px: f64,
+    /// Standard deviation of the size prior in log space (height, width, length): 0.1 ≈ 10 %.
+    pub size_log_sigma: [f64; 3],
+    /// A static box is kept when its trimmed mean 2D IoU with the track's boxes reaches this.
+    pub static_min_agreement: f64,
+    /// A moving trajectory is kept when its trimmed mean 2D IoU with the track's boxes reaches this.
+    pub moving_min_agreement: f64,
+    /// Whether tracks that no static box explains get the moving model.
+    pub moving: bool,
+    /// Frame rate of the video, frames per second (KITTI: 10).
+    pub fps: f64,
+    /// Standard deviation of the acceleration, m/s².
+    pub accel_sigma_mps2: f64,
+    /// Standard deviation of the yaw rate, rad/s (keeps a standing car from spinning).
+    pub yaw_rate_sigma: f64,
+    /// Standard deviation of the change of yaw rate, rad/s².
+    pub yaw_accel_sigma: f64,
+    /// Standard deviation of the sideways velocity (cars move along their heading), m/s.
+    pub lateral_sigma_mps: f64,
+    /// Standard deviation of the static model's pull towards the road direction, on `sin(yaw − road yaw)`
+    /// (parked and queued cars mostly stand along the road; the 2D boxes of a car seen from behind hardly tell
+    /// its yaw); 0 switches it off.
+    pub road_yaw_sigma: f64,
+    /// A moving trajectory that travelled less than this is a static object the static model could not explain:
+    /// no candidate, metres.
+    pub min_moving_travel_m: f64,
+    /// The heading (not only the yaw modulo π) is taken from the motion once the track travelled this far, metres.
+    pub min_heading_travel_m: f64,
+    /// Trajectories faster than this anywhere are dropped, m/s.
+    pub max_speed_mps: f64,
+    /// Objects whose initial ground contact is farther than this are not fitted, metres.
+    pub max_distance_m: f64,
+    /// Levenberg–Marquardt iterations per start.
+    pub max_iterations: usize,
+}
+
+impl Default for ContactConfig {
+    /// Tuned on rendered synthetic videos (seed 401, 3 × 80 frames, ba2det-train's `examples/gba_ablation`) at
+    /// KITTI's frame rate: 2 px Huber, a 10 % size prior (6 % on the width), static boxes at agreement 0.7 with a
+    /// pull of σ 0.2 towards the road direction, at least 3 unoccluded boxes unless 20 cluster points hold the
+    /// box, moving ones at agreement 0.6 after 1 m of travel, accelerations of 2 m/s², no sideways slip beyond
+    /// 0.3 m/s.
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            min_boxes: 3,
+            min_clear_boxes: 3,
+            min_points_for_occluded: 20,
+            point_sigma_m: 0.15,
+            min_box_height_px: 8.0,
+            edge_huber_px: 2.0,
+            border_margin_px: 3.0,
+            size_log_sigma: [0.1, 0.06, 0.1],
+            static_min_agreement: 0.7,
+            moving_min_agreement: 0.6,
+            moving: true,
+            fps: 10.0,
+            accel_sigma_mps2: 2.0,
+            yaw_rate_sigma: 0.5,
+            yaw_accel_sigma: 1.0,
+            lateral_sigma_mps: 0.3,
+            road_yaw_sigma: 0.2,
+            min_moving_travel_m: 1.0,
+            min_heading_travel_m: 2.0,
+            max_speed_mps: 40.0,
+            max_distance_m: 80.0,
+            max_iterations: 30,
+        }
+    }
+}
+
+impl ContactConfig {
+    /// Checks that every number is finite and in range.
+    ///
+    /// # Errors
+    /// [`GeometryError::Invalid`] naming the first bad field and its value.
+    pub fn validate(&self) -> Result<(), GeometryError> {
+        let positive = |v: f64| v > 0.0;
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        let checks: [(&'static str, f64, bool); 19] = [
+            ("contact point_sigma_m (> 0)", self.point_sigma_m, positive(self.point_sigma_m)),
+            (
+                "contact road_yaw_sigma (≥ 0)",
+                self.road_yaw_sigma,
+                self.road_yaw_sigma >= 0.0,
+            ),
+            (
+                "contact min_moving_travel_m (≥ 0)",
+                self.min_moving_travel_m,
+                self.min_moving_travel_m >= 0.0,
+            ),
+            (
+                "contact min_box_height_px (≥ 0)",
+                self.min_box_height_px,
+                self.min_box_height_px >= 0.0,
+            ),
+            ("contact edge_huber_px (> 0)", self.edge_huber_px, positive(self.edge_huber_px)),
+            (
+                "contact border_margin_px (≥ 0)",
+                self.border_margin_px,
+                self.border_margin_px >= 0.0,
+            ),
+            (
+                "contact size_log_sigma height (> 0)",
+                self.size_log_sigma[0],
+                positive(self.size_log_sigma[0]),
+            ),
+            (
+                "contact size_log_sigma width (> 0)",
+                self.size_log_sigma[1],
+                positive(self.size_log_sigma[1]),
+            ),
+            (
+                "contact size_log_sigma length (> 0)",
+                self.size_log_sigma[2],
+                positive(self.size_log_sigma[2]),
+            ),
+            (
+                "contact static_min_agreement (in [0, 1])",
+                self.static_min_agreement,
+                unit(self.static_min_agreement),
+            ),
+            (
+                "contact moving_min_agreement (in [0, 1])",
+                self.moving_min_agreement,
+                unit(self.moving_min_agreement),
+            ),
+            ("contact fps (> 0)", self.fps, positive(self.fps)),
+            ("contact accel_sigma_mps2 (> 0)", self.accel_sigma_mps2, positive(self.accel_sigma_mps2)),
+            ("contact yaw_rate_sigma (> 0)", self.yaw_rate_sigma, positive(self.yaw_rate_sigma)),
+            ("contact yaw_accel_sigma (> 0)", self.yaw_accel_sigma, positive(self.yaw_accel_sigma)),
+            (
+                "contact lateral_sigma_mps (> 0)",
+                self.lateral_sigma_mps,
+                positive(self.lateral_sigma_mps),
+            ),
+            (
+                "contact min_heading_travel_m (≥ 0)",
+                self.min_heading_travel_m,
+                self.min_heading_travel_m >= 0.0,
+            ),
+            ("contact max_speed_mps (> 0)", self.max_speed_mps, positive(self.max_speed_mps)),
+            ("contact max_distance_m (> 0)", self.max_distance_m, positive(self.max_distance_m)),
+        ];
+        match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
+            Some((what, v, _)) => Err(GeometryError::Invalid {
+                what,
+                value: format!("{v}"),
+            }),
+            None => Ok(()),
+        }
+    }
+}

@@ -1,0 +1,184 @@
+use nalgebra::{Isometry3, Point3, Rotation3, Translation3, Unit, UnitQuaternion, Vector3};
+
+use super::*;
+use crate::boxfit::{AgreementConfig, BoxFitConfig, ClassPrior};
+use crate::iou::bev_iou;
+use crate::pose::{CameraFromWorld, angle_distance, angle_distance_mod_pi};
+use crate::{Box3d, Dimensions, PinholeCamera, Plane, ReconstructedFrame, Reconstruction, ScaleSource};
+
+fn car_prior() -> ClassPrior {
+    BoxFitConfig::default().priors["Car"]
+}
+
+/// A camera 1.65 m above a flat road (y = 1.65, y down), driving along +z at `speed` m/frame with a slight yaw
+/// drift, `frames` frames.
+fn drive(frames: usize, speed: f64) -> Reconstruction {
+    let frames = (0..frames)
+        .map(|i| {
+            let yaw = 0.004 * i as f64;
+            let centre = Vector3::new(0.05 * i as f64, 0.0, speed * i as f64);
+            // world_from_camera = (R_y(yaw), centre); camera_from_world is its inverse.
+            let world_from_camera = Isometry3::from_parts(
+                Translation3::from(centre),
+                UnitQuaternion::from_rotation_matrix(&Rotation3::from_axis_angle(&Vector3::y_axis(), yaw)),
+            );
+            ReconstructedFrame {
+                index: i,
+                camera_from_world: Some(CameraFromWorld::from_isometry(world_from_camera.inverse())),
+            }
+        })
+        .collect();
+    Reconstruction {
+        camera: PinholeCamera::kitti(),
+        frames,
+        points: Vec::new(),
+        ground_plane: Some(Plane {
+            normal: Unit::new_normalize(Vector3::new(0.0, -1.0, 0.0)),
+            offset: 1.65,
+        }),
+        scale_source: ScaleSource::GivenPoses,
+    }
+}
+
+/// The 2D box of `b` (world frame) in frame `f`, as an annotation of its visible pixels would give it (clipped
+/// to the image), or `None` when it is not in view.
+fn annotate(r: &Reconstruction, f: usize, b: &Box3d) -> Option<crate::Box2d> {
+    let pose = r.camera_from_world(f)?.relabel();
+    let in_camera = b.transformed(&pose);
+    if in_camera.center().z < 2.0 {
+        return None;
+    }
+    in_camera.project_to_image(&r.camera)
+}
+
+fn observations(r: &Reconstruction, boxes: &[(usize, Box3d)]) -> Vec<ContactObservation> {
+    boxes
+        .iter()
+        .filter_map(|(f, b)| {
+            annotate(r, *f, b).map(|bbox| ContactObservation {
+                frame: *f,
+                bbox,
+                occluded: false,
+                hidden_edges: [false; 4],
+            })
+        })
+        .collect()
+}
+
+fn on_road(x: f64, z: f64, dims: Dimensions, yaw: f64) -> Box3d {
+    Box3d::new(Point3::new(x, 1.65, z), dims, yaw)
+}
+
+#[test]
+fn a_parked_car_is_placed_from_its_2d_boxes_and_the_road_alone() {
+    let r = drive(30, 1.0);
+    for (x, z, yaw, dims) in [
+        (3.5, 22.0, 0.3, Dimensions::new(1.45, 1.65, 4.2)),
+        (-4.0, 35.0, 1.4, Dimensions::new(1.6, 1.55, 3.6)),
+        (6.0, 45.0, -0.6, Dimensions::new(1.5, 1.7, 4.0)),
+    ] {
+        let truth = on_road(x, z, dims, yaw);
+        let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
+        let obs = observations(&r, &boxes);
+        assert!(obs.len() >= 5, "{} boxes", obs.len());
+        let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &ContactConfig::default())
+            .unwrap_or_else(|e| panic!("car at ({x}, {z}): {e:?}"));
+        assert_eq!(fit.motion, ContactMotion::Static);
+        assert!(fit.yaw_modulo_pi);
+        let b = fit.boxes_in_world[0].1;
+        let iou = bev_iou(&b, &truth);
+        let centre = (b.center() - truth.center()).norm();
+        assert!(iou > 0.7, "car at ({x}, {z}): BEV IoU {iou:.3}, centre off by {centre:.2} m, {b:?}");
+        assert!(angle_distance_mod_pi(b.yaw, yaw) < 0.1, "yaw {} vs {yaw}", b.yaw);
+        assert!(fit.agreement > 0.9, "agreement {}", fit.agreement);
+    }
+}
+
+#[test]
+fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
+    let r = drive(40, 0.8);
+    let dims = Dimensions::new(1.5, 1.6, 3.9);
+    // Overtaking on the left at 1.3 m/frame (13 m/s at 10 fps), drifting slightly right, heading along its motion.
+    let truth: Vec<(usize, Box3d)> = (0..40)
+        .map(|f| {
+            let t = f as f64;
+            let (x, z) = (-3.5 + 0.02 * t, 8.0 + 1.3 * t);
+            let yaw = (-1.3f64).atan2(0.02); // heading (cos yaw, −sin yaw) ∥ (0.02, 1.3)
+            (f, on_road(x, z, dims, yaw))
+        })
+        .collect();
+    let obs = observations(&r, &truth);
+    let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &ContactConfig::default())
+        .unwrap_or_else(|e| panic!("{e:?}"));
+    assert_eq!(fit.motion, ContactMotion::Moving);
+    assert!(!fit.yaw_modulo_pi, "travelled {:.1} m", fit.travel_m);
+    let mut ious = Vec::new();
+    for (f, b) in &fit.boxes_in_world {
+        let t = truth[*f].1;
+        ious.push(bev_iou(b, &t));
+        assert!(angle_distance(b.yaw, t.yaw) < 0.15, "frame {f}: yaw {} vs {}", b.yaw, t.yaw);
+    }
+    ious.sort_by(f64::total_cmp);
+    let median = ious[ious.len() / 2];
+    assert!(median > 0.6, "median BEV IoU {median:.3} over {} frames", ious.len());
+}
+
+#[test]
+fn a_track_that_fits_neither_model_is_rejected_and_a_video_without_road_gives_none() {
+    let r = drive(20, 1.0);
+    let dims = Dimensions::new(1.5, 1.6, 3.9);
+    // Boxes that jump between two far-apart cars every frame: no static box, no smooth trajectory.
+    let boxes: Vec<(usize, Box3d)> = (0..20)
+        .map(|f| {
+            let b = if f % 2 == 0 {
+                on_road(-4.0, 25.0, dims, 0.0)
+            } else {
+                on_road(5.0, 40.0, dims, 1.0)
+            };
+            (f, b)
+        })
+        .collect();
+    let obs = observations(&r, &boxes);
+    let config = ContactConfig {
+        moving_min_agreement: 0.8,
+        ..ContactConfig::default()
+    };
+    match fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config) {
+        Err(ContactRejection::Disagrees { .. } | ContactRejection::Implausible) => {}
+        other => panic!("expected a rejection, got {other:?}"),
+    }
+    let mut no_road = r.clone();
+    no_road.ground_plane = None;
+    assert_eq!(
+        fit_track(&no_road, &obs, &[], &car_prior(), &AgreementConfig::default(), &config),
+        Err(ContactRejection::NoGroundPlane)
+    );
+    assert_eq!(
+        fit_track(&r, &obs[..2], &[], &car_prior(), &AgreementConfig::default(), &config),
+        Err(ContactRejection::TooFewBoxes)
+    );
+}
+
+#[test]
+fn every_default_setting_passes_validation_and_a_bad_one_is_named() {
+    ContactConfig::default().validate().expect("defaults are valid");
+    let bad = ContactConfig {
+        fps: 0.0,
+        ..ContactConfig::default()
+    };
+    let error = bad.validate().expect_err("fps 0 is refused").to_string();
+    assert!(error.contains("fps"), "{error}");
+}
+
+#[test]
+fn the_edges_a_nearer_box_covers_are_the_hidden_ones() {
+    let far = crate::Box2d::new(100.0, 100.0, 160.0, 140.0);
+    // A nearer car (reaching lower) overlapping the far one's lower right: its right and bottom edges are hidden.
+    let near = crate::Box2d::new(140.0, 110.0, 260.0, 190.0);
+    assert_eq!(hidden_edges(&far, [&near], 2.0), [false, false, true, true]);
+    // The near one is not hidden by the far one, and a box does not hide itself.
+    assert_eq!(hidden_edges(&near, [&far, &near], 2.0), [false; 4]);
+    // A box that does not overlap hides nothing.
+    let apart = crate::Box2d::new(400.0, 110.0, 460.0, 190.0);
+    assert_eq!(hidden_edges(&far, [&apart], 2.0), [false; 4]);
+}
