@@ -1,5 +1,6 @@
 //! `ba2det-cli detect`: runs a trained detector on an image, a folder of images or a KITTI tracking folder
-//! (`ba2det_train::detect`, whose docs list the files written under `--out`).
+//! (`ba2det_train::detect`, whose docs list the files written under `--out`, `detect.json` among them: weights,
+//! decode settings, versions). A progress bar shows the frames done.
 //!
 //! Scores are the heatmap score times the depth confidence `exp(−a·σ − b·σ/z)` of `DecodeConfig::default()`
 //! (`--depth-confidence-per-metre`, `--depth-confidence-relative`; 0 and 0 give the heatmap score), except
@@ -105,6 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         local_ba: args.local_ba,
     });
     let options = DetectOptions {
+        weights: args.weights.clone(),
         data: args.data.clone(),
         out: args.out,
         calib: args.calib,
@@ -114,6 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         batch_size: args.batch_size,
         pictures: !args.no_pictures,
         video,
+        progress: true,
     };
     let report =
         detect::run(&predictor, &options).with_context(|| format!("detecting in {}", args.data.display()))?;

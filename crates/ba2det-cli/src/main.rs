@@ -6,6 +6,7 @@
 mod demo;
 mod detect;
 mod eval;
+mod import;
 mod reconstruct;
 mod synth;
 
@@ -28,6 +29,8 @@ enum Command {
     Demo(demo::Args),
     /// Generate a synthetic driving-video dataset in the KITTI tracking layout.
     Synth(synth::Args),
+    /// Turn a folder of frames plus MOT or COCO 2D boxes into a dataset every stage reads.
+    Import(import::Args),
     /// Score predicted labels against ground truth (KITTI and Waymo-style metrics).
     Eval(eval::Args),
     /// Reconstruct videos with structure-from-motion and global bundle adjustment.
@@ -55,6 +58,7 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Import(args) => import::run(args),
         Command::Reconstruct(args) => reconstruct::run(args),
         Command::Detect(args) => detect::run(args),
     }

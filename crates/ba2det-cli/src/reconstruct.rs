@@ -6,8 +6,8 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use ba2det_geom::sfm::{PoseMode, SfmConfig};
-use ba2det_pipeline::RunLayout;
 use ba2det_pipeline::reconstruct::{open_sequences, reconstruct_sequences};
+use ba2det_pipeline::{RunLayout, Shard};
 
 /// Where the camera poses come from.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -21,12 +21,17 @@ pub enum Poses {
 /// Arguments of `ba2det-cli reconstruct`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// A KITTI tracking-layout dataset folder (image_02/, calib/, label_02/, …) or a KITTI odometry folder.
+    /// A KITTI tracking-layout dataset folder (image_02/, calib/, label_02/, …), a KITTI raw drive folder
+    /// (DATE/DATE_drive_NNNN_sync, calibration in DATE/) or a KITTI odometry folder.
     #[arg(long)]
     pub data: PathBuf,
     /// Only this sequence (e.g. 0001); all sequences when absent.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "shard")]
     pub seq: Option<String>,
+    /// Only shard I of N (0-based): the sequences at positions ≡ I mod N of the dataset's sorted list, for N
+    /// independent jobs writing into one shared RUN (a Slurm job array, a Kubernetes indexed Job).
+    #[arg(long)]
+    pub shard: Option<Shard>,
     /// Run folder; outputs go to RUN/reconstruction/SEQ/ (where the stages read them; earlier versions wrote
     /// RUN/reconstruct/SEQ/), the resolved config to RUN/reconstruction/config.toml.
     #[arg(long)]
@@ -56,8 +61,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Poses::Estimate => PoseMode::Estimate,
     };
     config.camera_height_m = args.camera_height;
-    let inputs = open_sequences(&args.data, args.seq.as_deref())
+    let mut inputs = open_sequences(&args.data, args.seq.as_deref())
         .with_context(|| format!("opening the sequences of {}", args.data.display()))?;
+    if let Some(shard) = args.shard {
+        inputs = shard.select(&inputs);
+        let names: Vec<&str> = inputs.iter().map(|i| i.name.as_str()).collect();
+        println!("shard {shard}: sequences {names:?}");
+    }
     let layout = RunLayout::new(&args.out);
     let config_file = layout.reconstruction_config_file();
     let resolved = toml::to_string_pretty(&config).context("serialising the resolved config")?;

@@ -10,6 +10,7 @@
 //!   model, a PLY cloud, the [`ba2det_geom::Reconstruction`] as JSON, a report and a bird's-eye picture.
 //! - [`pseudo`]: DoubleClustering and 3D pseudo boxes from a reconstruction and 2D labels; writes KITTI
 //!   tracking-format pseudo labels, a provenance file and a bird's-eye picture.
+//! - [`shard`]: shard `I/N` of the per-sequence work (`--shard` of `reconstruct` and `--stage gba`).
 //! - [`labels`]: label sets (per-sequence label files plus which headings are known only modulo π), the
 //!   format every stage writes and the detector trains on.
 //! - [`lba`]: moving-object labels from a detector's boxes: 3D tracking, KLT keypoints, object-centric local BA
@@ -24,6 +25,8 @@ pub mod lba;
 pub mod progress;
 pub mod pseudo;
 pub mod reconstruct;
+pub mod shard;
 
 pub use error::PipelineError;
 pub use layout::{RunLayout, SequenceOutputs};
+pub use shard::Shard;

@@ -41,6 +41,11 @@ impl Predictor {
         &self.config
     }
 
+    /// The device the model runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
     /// Detects objects in a batch of full-size images, each with its own camera; boxes are in each image's
     /// pixels and camera frame, best first.
     ///

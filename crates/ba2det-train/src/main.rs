@@ -5,7 +5,9 @@
 //!     --data DIR --run RUN [--resume] [--skip-bad]
 //! cargo run --release -p ba2det-train -- --stage gba|lba|retrain|all --config configs/ba2det_cpu_synth.toml \
 //!     --data DIR --run RUN [--gt-fraction F] [--rounds R] [--fresh]
+//! cargo run --release -p ba2det-train -- --stage gba --shard I/N …   (one of N jobs; then once without --shard)
 //! ```
+//! `--data` is a KITTI tracking-layout folder or a KITTI raw drive folder (`DATE/DATE_drive_NNNN_sync`).
 //! The backend is a cargo feature: `flex` (CPU, default), `ndarray`, `wgpu`, `cuda` (NVIDIA GPU, device 0; with
 //! several backends built in, `BURN_DEVICE=cuda|wgpu|flex|ndarray` picks one).
 
@@ -13,7 +15,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use ba2det_train::demo::DemoRunConfig;
-use ba2det_train::stages::{run_gba, run_lba, run_retrain};
+use ba2det_train::stages::{Shard, run_gba, run_gba_shard, run_lba, run_retrain, write_run_config};
 use ba2det_train::{Stage, StageOptions, TrainOptions, TrainingConfig, train_supervised};
 use clap::Parser;
 
@@ -29,7 +31,8 @@ struct Cli {
     /// `RUN/config.toml`) for the other stages.
     #[arg(long)]
     config: PathBuf,
-    /// Dataset root in the KITTI tracking layout.
+    /// Dataset root in the KITTI tracking layout, or a KITTI raw drive folder (DATE/DATE_drive_NNNN_sync, with
+    /// the calibration files in DATE/).
     #[arg(long)]
     data: PathBuf,
     /// Run folder (checkpoints, logs, curves, resolved config).
@@ -54,6 +57,11 @@ struct Cli {
     /// Recompute artefacts already in the run folder instead of reusing them.
     #[arg(long, default_value_t = false)]
     fresh: bool,
+    /// With `--stage gba`: run only shard I of N of the per-sequence work (the reconstructions of the sequences
+    /// at positions ≡ I mod N, 0-based) into the shared run folder; once every shard is done, run the stage
+    /// without `--shard` to finish it (clustering, box fit, G_θ, labels).
+    #[arg(long)]
+    shard: Option<Shard>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -87,8 +95,20 @@ fn main() -> anyhow::Result<()> {
         skip_bad: cli.skip_bad,
         progress: true,
     };
-    let device = ba2det_train::default_device();
     let (run, data) = (&cli.run, &cli.data);
+    if let Some(shard) = cli.shard {
+        anyhow::ensure!(cli.stage == Stage::Gba, "--shard works with --stage gba only");
+        let summary = run_gba_shard(run, data, config, &options, shard)
+            .with_context(|| format!("stage gba, shard {shard}, into {}", run.display()))?;
+        println!("{summary}");
+        return Ok(());
+    }
+    let device = ba2det_train::default_device();
+    if matches!(cli.stage, Stage::Lba | Stage::Retrain) {
+        // `gba` writes RUN/config.toml itself; a later stage run alone records the config it ran with too.
+        write_run_config(run, config)
+            .with_context(|| format!("writing the config into {}", run.display()))?;
+    }
     if matches!(cli.stage, Stage::Gba | Stage::All) {
         let summary = run_gba(run, data, config, &device, &options)
             .with_context(|| format!("stage gba into {}", run.display()))?;

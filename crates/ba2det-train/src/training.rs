@@ -423,16 +423,22 @@ fn write_curves(
         .iter()
         .enumerate()
         .map(|(i, name)| Series {
-            name: format!("loss {name} / step"),
+            name: format!("loss {name} (mean of 20 steps)"),
+            x_label: "step".into(),
+            y_label: "loss".into(),
             points: smooth(&column(log_rows, 0, 3 + i)),
         })
         .collect();
     series.push(Series {
-        name: "val LET-AP@0.5 / epoch".into(),
+        name: "validation LET-AP@0.5".into(),
+        x_label: "epoch".into(),
+        y_label: "LET-AP@0.5".into(),
         points: column(val_rows, 0, 1),
     });
     series.push(Series {
-        name: "val 3D AP@0.5 / epoch".into(),
+        name: "validation 3D AP@0.5".into(),
+        x_label: "epoch".into(),
+        y_label: "3D AP@0.5".into(),
         points: column(val_rows, 0, 2),
     });
     write_curves_png(&run.join("curves.png"), &series)

@@ -10,6 +10,11 @@
 //!   meta/SSSS.json             optional per-track facts (SequenceMeta)
 //! ```
 //!
+//! A KITTI raw drive folder (`DATE/DATE_drive_NNNN_sync`, see [`super::raw`]) opens through the same type as a
+//! dataset of one sequence `NNNN`: its frames come from `image_02/data/`, its calibration from the three files
+//! one level up, its poses from `oxts/data/`, and its 2D boxes, labels and meta from `label_02/NNNN.txt`,
+//! `poses/NNNN.txt` and `meta/NNNN.json` inside the drive folder, as above.
+//!
 //! The image size is read from the header of the first image of a sequence; a sequence without images is an
 //! error naming its folder (no default size is guessed: KITTI sequences differ, 1224–1242 × 370–376).
 //! Frames may be a subset of the indices the labels mention (the shared test data holds 3 frames of 0001).
@@ -21,8 +26,8 @@ use ba2det_geom::{PinholeCamera, WorldFromCamera};
 use super::{SequenceMeta, TrackedObject, TrackingCalib};
 use crate::DatasetError;
 
-/// Image extensions a frame may have (the workspace decodes PNG only).
-const IMAGE_EXTENSIONS: [&str; 1] = ["png"];
+/// Image extensions a frame may have (the workspace decodes PNG and JPEG).
+pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
 
 /// One frame of a sequence.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -64,15 +69,26 @@ impl Sequence {
     }
 }
 
-/// A KITTI tracking dataset folder (see the module docs).
+/// Which folder layout a [`TrackingDataset`] was opened from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DatasetLayout {
+    /// The KITTI tracking layout (`image_02/SSSS/`, `calib/SSSS.txt`, …).
+    Tracking,
+    /// A KITTI raw drive folder: one sequence, calibration one level up (see [`super::raw`]).
+    RawDrive,
+}
+
+/// A KITTI tracking dataset folder, or a KITTI raw drive read as one (see the module docs).
 #[derive(Debug, Clone)]
 pub struct TrackingDataset {
     root: PathBuf,
     names: Vec<String>,
+    layout: DatasetLayout,
 }
 
 impl TrackingDataset {
-    /// Opens `root` and lists its sequences: the stems of `label_02/*.txt` and the folders `image_02/*/`.
+    /// Opens `root` and lists its sequences: the stems of `label_02/*.txt` and the folders `image_02/*/`; a
+    /// KITTI raw drive folder (with `image_02/data/`) has the one sequence named after its drive number.
     ///
     /// # Errors
     /// [`DatasetError::Io`] when `root` or one of those folders cannot be listed; [`DatasetError::Invalid`] when
@@ -81,8 +97,15 @@ impl TrackingDataset {
         if !root.is_dir() {
             return Err(DatasetError::invalid(
                 root,
-                "not a folder (expected a KITTI tracking layout)",
+                "not a folder (expected a KITTI tracking layout or a KITTI raw drive)",
             ));
+        }
+        if super::raw::is_raw_drive(root) {
+            return Ok(Self {
+                root: root.to_path_buf(),
+                names: vec![super::raw::raw_sequence_name(root)],
+                layout: DatasetLayout::RawDrive,
+            });
         }
         let mut names = Vec::new();
         let labels = root.join("label_02");
@@ -112,7 +135,13 @@ impl TrackingDataset {
         Ok(Self {
             root: root.to_path_buf(),
             names,
+            layout: DatasetLayout::Tracking,
         })
+    }
+
+    /// The layout the dataset was opened from.
+    pub fn layout(&self) -> &DatasetLayout {
+        &self.layout
     }
 
     /// The dataset folder.
@@ -130,9 +159,34 @@ impl TrackingDataset {
         self.root.join(folder).join(format!("{name}.{ext}"))
     }
 
-    /// The image folder of sequence `name`.
+    /// The image folder of sequence `name` (`image_02/data` in a raw drive).
     pub fn image_dir(&self, name: &str) -> PathBuf {
-        self.root.join("image_02").join(name)
+        match self.layout {
+            DatasetLayout::Tracking => self.root.join("image_02").join(name),
+            DatasetLayout::RawDrive => super::raw::raw_image_dir(&self.root),
+        }
+    }
+
+    /// The calibration of sequence `name`: `calib/SSSS.txt`, or a raw drive's three files one level up.
+    ///
+    /// # Errors
+    /// [`DatasetError::Invalid`] naming a missing file; the readers' errors for malformed ones.
+    pub fn calib(&self, name: &str) -> Result<(TrackingCalib, PathBuf), DatasetError> {
+        if self.layout == DatasetLayout::RawDrive {
+            let dir = super::raw::raw_calib_dir(&self.root)?;
+            return Ok((
+                super::raw::read_raw_calib(&self.root)?,
+                dir.join(super::raw::CAM_TO_CAM_FILE),
+            ));
+        }
+        let calib_path = self.file("calib", name, "txt");
+        if !calib_path.is_file() {
+            return Err(DatasetError::invalid(
+                &calib_path,
+                format!("sequence {name} has no calibration file"),
+            ));
+        }
+        Ok((super::read_calib(&calib_path)?, calib_path))
     }
 
     /// Loads sequence `name` (see the module docs for what is required).
@@ -148,14 +202,7 @@ impl TrackingDataset {
                 format!("no sequence {name:?}; known: {}", self.names.join(", ")),
             ));
         }
-        let calib_path = self.file("calib", name, "txt");
-        if !calib_path.is_file() {
-            return Err(DatasetError::invalid(
-                &calib_path,
-                format!("sequence {name} has no calibration file"),
-            ));
-        }
-        let calib = super::read_calib(&calib_path)?;
+        let (calib, calib_path) = self.calib(name)?;
         let frames = list_frames(&self.image_dir(name))?;
         let first = frames
             .first()
@@ -176,8 +223,14 @@ impl TrackingDataset {
         };
         let poses_path = self.file("poses", name, "txt");
         let oxts_path = self.file("oxts", name, "txt");
+        let raw_oxts = match self.layout {
+            DatasetLayout::RawDrive => super::raw::read_raw_oxts(&self.root)?,
+            DatasetLayout::Tracking => None,
+        };
         let poses = if poses_path.is_file() {
             Some(super::read_poses(&poses_path)?)
+        } else if let Some(packets) = raw_oxts {
+            Some(super::poses_from_oxts(&packets, &calib))
         } else if oxts_path.is_file() {
             Some(super::poses_from_oxts(&super::read_oxts(&oxts_path)?, &calib))
         } else {
@@ -239,7 +292,7 @@ pub fn list_frames(dir: &Path) -> Result<Vec<Frame>, DatasetError> {
             .ok_or_else(|| {
                 DatasetError::invalid(
                     &path,
-                    "image file name is not a frame number (expected NNNNNN.png)",
+                    "image file name is not a frame number (expected NNNNNN.png or NNNNNN.jpg)",
                 )
             })?;
         frames.push(Frame {
@@ -250,7 +303,7 @@ pub fn list_frames(dir: &Path) -> Result<Vec<Frame>, DatasetError> {
     if frames.is_empty() {
         return Err(DatasetError::invalid(
             dir,
-            "image folder holds no PNG image (the image size is read from the first image)",
+            "image folder holds no PNG or JPEG image (the image size is read from the first image)",
         ));
     }
     frames.sort_by_key(|f| f.index);

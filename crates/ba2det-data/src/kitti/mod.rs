@@ -5,7 +5,8 @@
 //!
 //! - [`tracking`], [`object`]: label files (one object per line), built on [`label`].
 //! - [`calib`], [`poses`], [`oxts`]: per-sequence calibration and ego motion.
-//! - [`dataset`]: the KITTI tracking folder layout as a whole; [`odometry`]: one KITTI odometry sequence.
+//! - [`dataset`]: the KITTI tracking folder layout as a whole (and a KITTI raw drive read as one, [`raw`]);
+//!   [`odometry`]: one KITTI odometry sequence.
 
 pub mod calib;
 pub mod dataset;
@@ -15,10 +16,11 @@ pub mod object;
 pub mod odometry;
 pub mod oxts;
 pub mod poses;
+pub mod raw;
 pub mod tracking;
 
 pub use calib::{TrackingCalib, read_calib, write_calib};
-pub use dataset::{Frame, Sequence, TrackingDataset};
+pub use dataset::{DatasetLayout, Frame, Sequence, TrackingDataset};
 pub use label::{KittiObject, OBJECT_COLUMNS, ObjectClass, TrackedObject, UNKNOWN_3D, UNKNOWN_ANGLE};
 pub use meta::{SequenceMeta, TrackMeta};
 pub use object::{read_object_labels, write_object_labels};
@@ -45,7 +47,12 @@ fn content_lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
 }
 
 /// Parses whitespace-separated finite numbers; errors name `field` and the index of the bad number.
-fn parse_numbers(text: &str, path: &Path, line: usize, field: &str) -> Result<Vec<f64>, DatasetError> {
+pub(crate) fn parse_numbers(
+    text: &str,
+    path: &Path,
+    line: usize,
+    field: &str,
+) -> Result<Vec<f64>, DatasetError> {
     text.split_whitespace()
         .enumerate()
         .map(|(i, t)| label::parse_finite(t, path, line, &format!("{field}[{i}]")))

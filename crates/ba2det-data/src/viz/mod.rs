@@ -27,7 +27,7 @@ pub use bev::BevCanvas;
 pub use detections::{ShownObject, detect_track_color, objects_bev, objects_overlay};
 pub use draw::{blend_pixel, draw_box2d, draw_box3d, draw_line, draw_polyline, fill_rect};
 pub use layout::{blit, hstack, vstack};
-pub use text::{draw_label, draw_text, text_size};
+pub use text::{draw_label, draw_text, font_family, text_size};
 
 use image::Rgb;
 

@@ -25,6 +25,16 @@ fn ensure_font() -> Result<(), VizError> {
     }
 }
 
+/// The family name under which the embedded font is registered with plotters, for charts drawn elsewhere
+/// (`TextStyle::from((family, size).into_font())`).
+///
+/// # Errors
+/// [`VizError::Font`] when the embedded font cannot be loaded.
+pub fn font_family() -> Result<&'static str, VizError> {
+    ensure_font()?;
+    Ok(FAMILY)
+}
+
 /// Draws `text` with its top-left corner at `(x, y)`, `size` pixels high.
 ///
 /// # Errors

@@ -44,6 +44,7 @@ pub fn images(predictor: &Predictor, options: &DetectOptions) -> Result<DetectRe
     let mut tracks: BTreeMap<String, Vec<TrackedObject>> = BTreeMap::new();
     let started = Instant::now();
     let (mut model_seconds, mut written) = (0.0, 0);
+    let bar = ba2det_pipeline::progress::bar(options.progress, jobs.len() as u64, "detect", "images", true);
     for chunk in jobs.chunks(options.batch_size.max(1)) {
         let images: Vec<RgbImage> = chunk
             .iter()
@@ -84,7 +85,9 @@ pub fn images(predictor: &Predictor, options: &DetectOptions) -> Result<DetectRe
                 outputs.write_pictures(&job.sequence, &job.name, image, camera, &shown)?;
             }
         }
+        bar.inc(chunk.len() as u64);
     }
+    bar.finish_and_clear();
     for (seq, objects) in &tracks {
         write_tracking_labels(&outputs.tracking_labels(seq), objects)?;
     }

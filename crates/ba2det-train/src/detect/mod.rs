@@ -5,7 +5,9 @@
 //!   `ba2det-cli eval`;
 //! - image or folder input: `labels/NAME.txt` in the KITTI object format;
 //! - always: `json/SEQ/NAME.json` (the detections), `overlay/SEQ/NAME.png` (3D boxes drawn in the image) and
-//!   `bev/SEQ/NAME.png` (bird's-eye view), unless pictures are turned off.
+//!   `bev/SEQ/NAME.png` (bird's-eye view), unless pictures are turned off;
+//! - `detect.json` ([`DetectRecord`]), written before the first frame: the weights, the input, the decoder's
+//!   and the tracker's settings, the detector's config and the versions, so the outputs say how they were made.
 //!
 //! Plain images carry no calibration: given a KITTI calib file, its P2 is used, otherwise a KITTI-like camera is
 //! assumed ([`default_camera`]) with a warning.
@@ -46,6 +48,8 @@ pub use video::video;
 /// What to run the detector on and what to write.
 #[derive(Debug, Clone)]
 pub struct DetectOptions {
+    /// The checkpoint the predictor was loaded from (recorded in `detect.json`).
+    pub weights: PathBuf,
     /// An image, a folder of images, or a KITTI tracking folder (`image_02/`, `calib/`).
     pub data: PathBuf,
     /// Output folder.
@@ -64,7 +68,48 @@ pub struct DetectOptions {
     pub pictures: bool,
     /// Track each sequence ([`video`]) instead of detecting frame by frame ([`images`]).
     pub video: Option<VideoOptions>,
+    /// Show a progress bar on stderr.
+    pub progress: bool,
 }
+
+/// The file in the output folder that records how a detection run was made.
+pub const RECORD_FILE: &str = "detect.json";
+
+/// The content of `OUT/detect.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DetectRecord {
+    /// The checkpoint.
+    pub weights: PathBuf,
+    /// The input (image, folder, dataset or raw drive).
+    pub data: PathBuf,
+    /// The KITTI calibration file given for plain images.
+    pub calib: Option<PathBuf>,
+    /// The one sequence run on, when chosen.
+    pub sequence: Option<String>,
+    /// `images` (frame by frame) or `video` (tracked).
+    pub mode: String,
+    /// The decoder's settings, resolved.
+    pub decode: DecodeConfig,
+    /// The tracker's and local BA's settings in video mode.
+    pub lba: Option<LbaConfig>,
+    /// Whether local BA refined the tracks.
+    pub local_ba: bool,
+    /// Lowest heatmap score drawn in the pictures.
+    pub draw_threshold: f64,
+    /// Images per forward pass.
+    pub batch_size: usize,
+    /// The detector's config, as the checkpoint holds it.
+    pub detector: ba2det_model::DetectorConfig,
+    /// `ba2det-train`'s version (the workspace's).
+    pub ba2det_version: String,
+    /// The burn version the workspace pins.
+    pub burn_version: String,
+    /// The backend the predictor ran on.
+    pub device: String,
+}
+
+/// The burn version of the workspace (`burn = "=…"` in the root `Cargo.toml`).
+pub const BURN_VERSION: &str = "0.22.1";
 
 /// The settings of [`video`].
 #[derive(Debug, Clone, Default)]
@@ -227,10 +272,41 @@ impl fmt::Display for DetectReport {
 /// # Errors
 /// As [`images`] and [`video`].
 pub fn run(predictor: &Predictor, options: &DetectOptions) -> Result<DetectReport, TrainError> {
+    write_record(predictor, options)?;
     match &options.video {
         Some(video_options) => video(predictor, options, video_options),
         None => images(predictor, options),
     }
+}
+
+/// Writes `OUT/detect.json` ([`DetectRecord`]).
+///
+/// # Errors
+/// [`TrainError::Dataset`] naming the file when it cannot be written.
+pub fn write_record(predictor: &Predictor, options: &DetectOptions) -> Result<(), TrainError> {
+    let record = DetectRecord {
+        weights: options.weights.clone(),
+        data: options.data.clone(),
+        calib: options.calib.clone(),
+        sequence: options.sequence.clone(),
+        mode: if options.video.is_some() {
+            "video"
+        } else {
+            "images"
+        }
+        .to_owned(),
+        decode: options.decode.clone(),
+        lba: options.video.as_ref().map(|v| v.lba.clone()),
+        local_ba: options.video.as_ref().is_some_and(|v| v.local_ba),
+        draw_threshold: options.draw_threshold,
+        batch_size: options.batch_size,
+        detector: predictor.config().clone(),
+        ba2det_version: env!("CARGO_PKG_VERSION").to_owned(),
+        burn_version: BURN_VERSION.to_owned(),
+        device: format!("{:?}", predictor.device()),
+    };
+    ba2det_data::io::write_json_atomic(&options.out.join(RECORD_FILE), &record)?;
+    Ok(())
 }
 
 /// The output files under the output folder.

@@ -46,7 +46,13 @@ pub fn video(
     for name in sequence_names(&dataset, options.sequence.as_deref())? {
         let seq = dataset.load_sequence(&name)?;
         let t0 = Instant::now();
-        let detections = detect_sequence(predictor, &seq, &options.decode, options.batch_size, true)?;
+        let detections = detect_sequence(
+            predictor,
+            &seq,
+            &options.decode,
+            options.batch_size,
+            options.progress,
+        )?;
         model_seconds += t0.elapsed().as_secs_f64();
         frames += seq.frames.len();
         written += detections.iter().map(Vec::len).sum::<usize>();
@@ -66,7 +72,14 @@ pub fn video(
             }
         };
         let t1 = Instant::now();
-        let (lines, refined) = track_sequence(&seq, &poses, &detections, &video.lba, video.local_ba, true)?;
+        let (lines, refined) = track_sequence(
+            &seq,
+            &poses,
+            &detections,
+            &video.lba,
+            video.local_ba,
+            options.progress,
+        )?;
         track_seconds += t1.elapsed().as_secs_f64();
         write_tracking_labels(&outputs.tracking_labels(&name), &lines)?;
         for (frame, objects) in seq.frames.iter().zip(&detections) {

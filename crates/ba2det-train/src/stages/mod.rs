@@ -5,6 +5,8 @@
 //! Every stage reads the one [`Ba2detConfig`] and writes under the run folder laid out by [`RunLayout`], so a
 //! killed run resumes from the artefacts already there.
 //!
+//! `--stage gba --shard I/N` runs the per-sequence part of the gba stage as one of N jobs ([`shard`]).
+//!
 //! What the stages share lives beside them, each in one file: the split of the videos ([`split`]), reading and
 //! writing one sequence of a label set (`labels.rs`), the ego poses ([`poses`]) and the fingerprints that
 //! decide whether a finished artefact is reused (`fingerprint.rs`).
@@ -15,6 +17,7 @@ pub(crate) mod labels;
 pub mod lba;
 pub mod poses;
 pub mod retrain;
+pub mod shard;
 pub mod split;
 
 use std::path::Path;
@@ -30,6 +33,7 @@ pub use gba::{GbaConfig, GbaSummary, run_gba};
 pub use lba::{LbaStageConfig, LbaSummary, run_lba};
 pub use poses::ego_poses;
 pub use retrain::{RetrainConfig, RetrainSummary, run_retrain};
+pub use shard::{GbaShardSummary, Shard, run_gba_shard};
 pub use split::gt_sequences;
 
 /// The configuration of a whole BA²-Det run: one section per stage. The files `configs/ba2det_*.toml` hold it
@@ -135,6 +139,23 @@ impl Ba2detConfig {
     pub fn to_toml(&self) -> Result<String, String> {
         toml::to_string_pretty(self).map_err(|e| e.to_string())
     }
+}
+
+/// Writes the resolved `config` as `RUN/config.toml` (what [`gba::run_gba`] writes first; the train binary
+/// writes it for `--stage lba` and `--stage retrain` too, so every stage's run folder holds the config it ran
+/// with).
+///
+/// # Errors
+/// [`TrainError::Config`] when the config cannot be serialised; [`TrainError::Dataset`] naming the file when it
+/// cannot be written.
+pub fn write_run_config(run: &Path, config: &Ba2detConfig) -> Result<(), TrainError> {
+    let layout = RunLayout::new(run);
+    let toml = config.to_toml().map_err(|reason| TrainError::Config {
+        path: layout.config_file(),
+        reason,
+    })?;
+    ba2det_data::io::write_atomic(&layout.config_file(), toml.as_bytes())?;
+    Ok(())
 }
 
 /// Options of a stage invocation that are not part of the config.

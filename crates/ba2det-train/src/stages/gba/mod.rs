@@ -193,5 +193,17 @@ pub fn run_gba(
     Ok(summary)
 }
 
+/// One sequence's reconstruction, computed or cached in `RUN/reconstruction/SSSS` as pass 1 does it: the work
+/// of `--stage gba --shard I/N` ([`super::shard`]).
+pub(crate) fn shard_reconstruction(
+    layout: &RunLayout,
+    data: &Path,
+    name: &str,
+    config: &Ba2detConfig,
+    options: &StageOptions,
+) -> Result<(Result<ba2det_geom::Reconstruction, String>, bool), TrainError> {
+    reconstruction(layout, data, name, config, options)
+}
+
 #[cfg(test)]
 mod tests;

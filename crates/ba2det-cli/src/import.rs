@@ -1,0 +1,83 @@
+//! `ba2det-cli import`: a folder of frames plus 2D boxes (MOT text or COCO JSON) → a dataset in the KITTI
+//! tracking layout that every stage reads (`ba2det_data::import`, whose docs give the layout written), or the
+//! box file of a KITTI raw drive when `--out` is one.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use ba2det_data::import::{BoxFormat, CameraSource, ImportOptions, import};
+use ba2det_data::kitti::ObjectClass;
+use ba2det_geom::Intrinsics;
+
+/// The box file's format.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// MOT Challenge text: frame,id,left,top,width,height,conf,… (frames from 1).
+    Mot,
+    /// COCO-style JSON: images, annotations (bbox, optional track_id), categories.
+    Coco,
+}
+
+/// Arguments of `ba2det-cli import`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// The folder of frames (PNG or JPEG), in file-name order.
+    #[arg(long)]
+    pub images: PathBuf,
+    /// The 2D boxes.
+    #[arg(long)]
+    pub boxes: PathBuf,
+    /// The box file's format; by default COCO for a `.json` file, MOT otherwise.
+    #[arg(long, value_enum)]
+    pub format: Option<Format>,
+    /// A KITTI tracking calibration file (P2) or a KITTI raw calib_cam_to_cam.txt (P_rect_02).
+    #[arg(long, conflicts_with = "intrinsics")]
+    pub calib: Option<PathBuf>,
+    /// The camera as fx,fy,cx,cy in pixels.
+    #[arg(long, value_delimiter = ',', num_args = 4)]
+    pub intrinsics: Option<Vec<f64>>,
+    /// The dataset folder to create (must not exist), or a KITTI raw drive folder to write the boxes of.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// MOT: the KITTI class of every box (default Car). COCO: import only this class.
+    #[arg(long)]
+    pub class: Option<String>,
+}
+
+/// Runs the subcommand.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let camera = match (&args.calib, &args.intrinsics) {
+        (Some(path), _) => Some(CameraSource::Calib(path.clone())),
+        (None, Some(k)) => Some(CameraSource::Intrinsics(Intrinsics {
+            fx: k[0],
+            fy: k[1],
+            cx: k[2],
+            cy: k[3],
+        })),
+        (None, None) => None,
+    };
+    let class = match &args.class {
+        Some(name) => Some(ba2det_data::import::class_of_category(name).with_context(|| {
+            let known: Vec<&str> = ObjectClass::ALL.iter().map(|c| c.as_str()).collect();
+            format!("--class {name:?} is no KITTI class ({})", known.join(", "))
+        })?),
+        None => None,
+    };
+    let format = match args.format {
+        Some(Format::Mot) => BoxFormat::Mot,
+        Some(Format::Coco) => BoxFormat::Coco,
+        None => BoxFormat::from_path(&args.boxes),
+    };
+    let options = ImportOptions {
+        images: args.images,
+        boxes: args.boxes,
+        format,
+        camera,
+        out: args.out,
+        class,
+    };
+    // The error names the file and line already: printed alone it stays one line.
+    let report = import(&options)?;
+    println!("{report}");
+    Ok(())
+}
