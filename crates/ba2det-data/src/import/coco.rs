@@ -80,7 +80,7 @@ pub fn class_of_category(name: &str) -> Option<ObjectClass> {
 /// # Errors
 /// [`DatasetError::Io`] when the file cannot be read; [`DatasetError::Parse`] naming the line for malformed
 /// JSON or a missing field, an annotation whose `image_id` or `category_id` is unknown or whose `bbox` is not
-/// four finite numbers with positive width and height, or an image whose `file_name` is not in the folder.
+/// four finite numbers with width and height ≥ 0, or an image whose `file_name` is not in the folder.
 pub fn read_coco(path: &Path, frames: &[String]) -> Result<CocoBoxes, DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
     parse_coco(&text, path, frames)
@@ -182,13 +182,13 @@ pub fn parse_coco(text: &str, path: &Path, frames: &[String]) -> Result<CocoBoxe
                 ),
             ));
         };
-        if !(width > 0.0 && height > 0.0 && left.is_finite() && top.is_finite()) {
+        if !(width >= 0.0 && height >= 0.0 && left.is_finite() && top.is_finite()) {
             return Err(DatasetError::parse(
                 path,
                 line,
                 "bbox",
                 format!(
-                    "{what}: bbox {:?} needs finite numbers and a positive width and height",
+                    "{what}: bbox {:?} needs finite numbers and a width and height ≥ 0",
                     a.bbox
                 ),
             ));

@@ -32,6 +32,9 @@ use crate::kitti::{KittiObject, ObjectClass, TrackedObject, TrackingCalib, raw};
 pub use coco::{CocoBoxes, class_of_category, read_coco};
 pub use mot::read_mot;
 
+/// The name under which [`ImportReport::skipped`] counts boxes of no area inside the image.
+pub const EMPTY_BOXES: &str = "empty or outside the image";
+
 /// The sequence name of an imported video.
 pub const IMPORTED_SEQUENCE: &str = "0000";
 
@@ -109,7 +112,8 @@ pub struct ImportReport {
     pub boxes: usize,
     /// Distinct track ids among them (−1 not counted).
     pub tracks: usize,
-    /// Boxes left out: COCO categories without a KITTI class or not the asked class, by name.
+    /// Boxes left out, by reason: COCO categories without a KITTI class or not the asked class (by name), and
+    /// boxes of no area once clipped to the image ([`EMPTY_BOXES`]).
     pub skipped: Vec<(String, usize)>,
 }
 
@@ -222,7 +226,7 @@ fn raw_camera_only(text: &str, path: &Path) -> Result<TrackingCalib, DatasetErro
 ///
 /// # Errors
 /// [`DatasetError::Invalid`] when `out` exists (and is no raw drive), the image folder is empty, images differ
-/// in size, a box names a frame beyond the folder, or a camera is missing; the box readers' errors naming the
+/// in size, or a camera is missing; [`DatasetError::Parse`] naming the line of a box on a frame beyond the folder; the box readers' errors naming the
 /// file and line; [`DatasetError::Io`] when writing fails (nothing is left behind).
 pub fn import(options: &ImportOptions) -> Result<ImportReport, DatasetError> {
     let frames = image_files(&options.images)?;
@@ -243,6 +247,7 @@ pub fn import(options: &ImportOptions) -> Result<ImportReport, DatasetError> {
     };
     let (width, height) = image_size(&frames[0])?;
     let mut labels = Vec::with_capacity(boxes.len());
+    let mut empty = 0;
     for b in boxes {
         if b.frame as usize >= frames.len() {
             return Err(DatasetError::parse(
@@ -275,19 +280,19 @@ pub fn import(options: &ImportOptions) -> Result<ImportReport, DatasetError> {
             b.bbox.x2.clamp(0.0, f64::from(width) - 1.0),
             b.bbox.y2.clamp(0.0, f64::from(height) - 1.0),
         );
+        // Trackers report boxes of no area and boxes that left the image; neither is an object in the frame.
         if bbox.x2 <= bbox.x1 || bbox.y2 <= bbox.y1 {
-            return Err(DatasetError::parse(
-                &options.boxes,
-                b.line,
-                "bbox",
-                format!("box {:?} lies outside the {width}×{height} image", b.bbox),
-            ));
+            empty += 1;
+            continue;
         }
         labels.push(TrackedObject {
             frame: b.frame,
             track_id: b.track_id,
             object: KittiObject::new_2d(class, bbox),
         });
+    }
+    if empty > 0 {
+        skipped.push((EMPTY_BOXES.to_owned(), empty));
     }
     labels.sort_by_key(|l| l.frame);
     let mut tracks: Vec<i64> = labels.iter().map(|l| l.track_id).filter(|t| *t >= 0).collect();

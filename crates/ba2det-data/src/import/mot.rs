@@ -19,7 +19,8 @@ const COLUMNS: [&str; 7] = ["frame", "id", "left", "top", "width", "height", "co
 ///
 /// # Errors
 /// [`DatasetError::Io`] when the file cannot be read; [`DatasetError::Parse`] naming the line and column of a
-/// missing or malformed field, a frame below 1, or a box whose width or height is not positive.
+/// missing or malformed field, a frame below 1, or a box whose width or height is negative (an empty box, of
+/// width or height 0, is kept: [`super::import`] skips and counts it).
 pub fn read_mot(path: &Path) -> Result<Vec<ImportedBox>, DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::io(path, e))?;
     parse_mot(&text, path)
@@ -87,12 +88,12 @@ pub fn parse_mot(text: &str, path: &Path) -> Result<Vec<ImportedBox>, DatasetErr
         let id = integer(1)?;
         let (left, top, width, height, conf) = (number(2)?, number(3)?, number(4)?, number(5)?, number(6)?);
         for (k, v) in [(4, width), (5, height)] {
-            if v <= 0.0 {
+            if v < 0.0 {
                 return Err(DatasetError::parse(
                     path,
                     line,
                     COLUMNS[k],
-                    format!("{v} is not positive"),
+                    format!("{v} is negative"),
                 ));
             }
         }

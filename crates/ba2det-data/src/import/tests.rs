@@ -137,10 +137,20 @@ fn a_failed_import_names_the_file_and_line_and_leaves_nothing() {
         err.contains("boxes.txt:2: field `frame`") && err.contains("2 images"),
         "{err}"
     );
-    let opts = options(dir.path(), "1,1,200,3,10,8,1\n", BoxFormat::Mot);
+    // A box outside the image, or of no area, is skipped and counted; a negative width is an error.
+    let mut opts = options(
+        dir.path(),
+        "1,1,200,3,10,8,1\n1,2,2,3,0,8,1\n1,3,2,3,5,8,1\n",
+        BoxFormat::Mot,
+    );
+    opts.out = dir.path().join("skipping");
+    let report = import(&opts).unwrap();
+    assert_eq!(report.boxes, 1);
+    assert_eq!(report.skipped, vec![(EMPTY_BOXES.to_owned(), 2)]);
+    let opts = options(dir.path(), "1,1,2,3,-10,8,1\n", BoxFormat::Mot);
     let err = import(&opts).unwrap_err().to_string();
     assert!(
-        err.contains("boxes.txt:1: field `bbox`") && err.contains("outside"),
+        err.contains("boxes.txt:1: field `width`: -10 is negative"),
         "{err}"
     );
     assert!(!opts.out.exists());
