@@ -34,7 +34,7 @@ pub struct Args {
     #[arg(long, conflicts_with = "intrinsics")]
     pub calib: Option<PathBuf>,
     /// The camera as fx,fy,cx,cy in pixels.
-    #[arg(long, value_delimiter = ',', num_args = 4)]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub intrinsics: Option<Vec<f64>>,
     /// The dataset folder to create (must not exist), or a KITTI raw drive folder to write the boxes of.
     #[arg(long)]
@@ -48,12 +48,10 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let camera = match (&args.calib, &args.intrinsics) {
         (Some(path), _) => Some(CameraSource::Calib(path.clone())),
-        (None, Some(k)) => Some(CameraSource::Intrinsics(Intrinsics {
-            fx: k[0],
-            fy: k[1],
-            cx: k[2],
-            cy: k[3],
-        })),
+        (None, Some(k)) => match k[..] {
+            [fx, fy, cx, cy] => Some(CameraSource::Intrinsics(Intrinsics { fx, fy, cx, cy })),
+            _ => anyhow::bail!("--intrinsics takes fx,fy,cx,cy (4 numbers), got {k:?}"),
+        },
         (None, None) => None,
     };
     let class = match &args.class {
@@ -80,4 +78,61 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let report = import(&options)?;
     println!("{report}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser, Debug)]
+    struct Command {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    #[test]
+    fn intrinsics_are_four_comma_separated_numbers() {
+        let parsed = Command::try_parse_from([
+            "import",
+            "--images",
+            "f",
+            "--boxes",
+            "b.txt",
+            "--out",
+            "o",
+            "--intrinsics",
+            "721.5,721.5,609.6,172.9",
+        ])
+        .unwrap();
+        assert_eq!(parsed.args.intrinsics, Some(vec![721.5, 721.5, 609.6, 172.9]));
+        let three = Command::try_parse_from([
+            "import",
+            "--images",
+            "f",
+            "--boxes",
+            "b.txt",
+            "--out",
+            "o",
+            "--intrinsics",
+            "1,2,3",
+        ])
+        .unwrap();
+        let err = run(three.args).unwrap_err().to_string();
+        assert!(err.contains("4 numbers"), "{err}");
+        let both = Command::try_parse_from([
+            "import",
+            "--images",
+            "f",
+            "--boxes",
+            "b",
+            "--out",
+            "o",
+            "--intrinsics",
+            "1,2,3,4",
+            "--calib",
+            "c",
+        ]);
+        assert!(both.is_err());
+    }
 }

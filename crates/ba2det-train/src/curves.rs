@@ -112,8 +112,8 @@ fn panel(series: &Series) -> Result<RgbImage, String> {
             .y_desc(series.y_label.as_str())
             .x_labels(6)
             .y_labels(5)
-            .x_label_formatter(&|v| format_tick(*v))
-            .y_label_formatter(&|v| format_tick(*v))
+            .x_label_formatter(&|v| format_tick(*v, x1 - x0))
+            .y_label_formatter(&|v| format_tick(*v, y1 - y0))
             .label_style(text(LABEL_PX))
             .axis_desc_style(text(LABEL_PX))
             .axis_style(rgb(viz::GREY))
@@ -136,19 +136,19 @@ fn panel(series: &Series) -> Result<RgbImage, String> {
     Ok(img)
 }
 
-/// A tick label: integers without decimals, small and large values in scientific notation.
-fn format_tick(v: f64) -> String {
+/// A tick label on an axis spanning `span`: integers without decimals, otherwise as many decimals as ticks a
+/// fifth of the span apart need to read differently; very large or small values in scientific notation.
+fn format_tick(v: f64, span: f64) -> String {
     let a = v.abs();
-    if a == 0.0 {
+    if a < 1e-12 {
         "0".into()
-    } else if !(1e-3..1e5).contains(&a) {
+    } else if a >= 1e5 || (a < 1e-3 && span < 1e-2) {
         format!("{v:.1e}")
-    } else if (v - v.round()).abs() < 1e-9 {
+    } else if (v - v.round()).abs() < 1e-9 && span >= 5.0 {
         format!("{v:.0}")
-    } else if a >= 10.0 {
-        format!("{v:.1}")
     } else {
-        format!("{v:.3}")
+        let decimals = (-(span / 5.0).log10()).ceil().clamp(0.0, 6.0) as usize;
+        format!("{v:.decimals$}")
     }
 }
 
@@ -229,10 +229,13 @@ mod tests {
 
     #[test]
     fn ticks_read_as_numbers() {
-        assert_eq!(format_tick(0.0), "0");
-        assert_eq!(format_tick(200.0), "200");
-        assert_eq!(format_tick(0.125), "0.125");
-        assert_eq!(format_tick(12.25), "12.2");
-        assert_eq!(format_tick(0.00001), "1.0e-5");
+        assert_eq!(format_tick(0.0, 1.0), "0");
+        assert_eq!(format_tick(200.0, 1000.0), "200");
+        assert_eq!(format_tick(0.4, 1.0), "0.4");
+        // Ticks 0.05 apart on a loss near 20.8 keep two decimals (one decimal printed 20.85 and 20.75 alike).
+        assert_eq!(format_tick(20.85, 0.3), "20.85");
+        assert_eq!(format_tick(20.75, 0.3), "20.75");
+        assert_eq!(format_tick(3.0, 10.0), "3");
+        assert_eq!(format_tick(0.00001, 0.0001), "1.0e-5");
     }
 }
