@@ -89,6 +89,39 @@ mod tests {
         assert!(outputs.dir().join("report.json").is_file());
     }
 
+    /// What `ba2det-cli reconstruct --shard I/N` does: the shards together write the bytes of one call.
+    #[test]
+    fn two_shards_write_the_reconstructions_of_one_call() {
+        let dir = tempfile::tempdir().unwrap();
+        let data = dir.path().join("data");
+        ba2det_data::synth::render_and_open(&data, 1, 3, 8, 0.5).unwrap();
+        let inputs = open_sequences(&data, None).unwrap();
+        // The rendered poses, as `--poses given` (8 frames are too few to start a monocular reconstruction).
+        let config = SfmConfig {
+            pose_mode: ba2det_geom::sfm::PoseMode::Given,
+            ..SfmConfig::default()
+        };
+        let one = RunLayout::new(dir.path().join("one"));
+        reconstruct_sequences(&inputs, &config, &one, 1, false).unwrap();
+        let sharded = RunLayout::new(dir.path().join("sharded"));
+        for index in 0..2 {
+            let shard = crate::Shard::new(index, 2).unwrap();
+            reconstruct_sequences(&shard.select(&inputs), &config, &sharded, 1, false).unwrap();
+        }
+        for input in &inputs {
+            let (a, b) = (
+                one.reconstruction_file(&input.name),
+                sharded.reconstruction_file(&input.name),
+            );
+            assert!(a.is_file(), "{}", a.display());
+            assert!(
+                std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+                "{} differs",
+                input.name
+            );
+        }
+    }
+
     #[test]
     fn no_sequences_give_no_results_and_write_nothing() {
         let dir = tempfile::tempdir().unwrap();
