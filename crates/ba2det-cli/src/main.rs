@@ -10,6 +10,7 @@ mod reconstruct;
 mod synth;
 
 use std::path::Path;
+use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
@@ -39,10 +40,18 @@ enum Command {
 /// Reads the TOML file `path` into a `T` (a config; missing fields take their defaults where `T` says so).
 fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+    toml::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "config {}: {}",
+            path.display(),
+            ba2det_train::config::toml_error_line(&e, &text)
+        )
+    })
 }
 
-fn main() -> anyhow::Result<()> {
+/// Runs the command; an error is printed as one line (`error: …`, its causes joined by `: `) and the exit code is
+/// 1 (a panic, i.e. a bug, exits with 101; a usage error with clap's 2).
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -51,11 +60,26 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    match cli.cmd {
+    let result = match cli.cmd {
         Command::Demo(args) => demo::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Reconstruct(args) => reconstruct::run(args),
         Command::Detect(args) => detect::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // The causes joined by `: `, leaving out one that its outer error already quotes.
+            let mut parts: Vec<String> = Vec::new();
+            for cause in e.chain() {
+                let text = cause.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+                if !parts.last().is_some_and(|outer| outer.contains(&text)) {
+                    parts.push(text);
+                }
+            }
+            eprintln!("error: {}", parts.join(": "));
+            ExitCode::FAILURE
+        }
     }
 }

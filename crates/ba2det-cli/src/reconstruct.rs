@@ -56,26 +56,50 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Poses::Estimate => PoseMode::Estimate,
     };
     config.camera_height_m = args.camera_height;
+    // Before any work: a bad value is named with its file, not found after the sequences are loaded.
+    config.validate().map_err(|e| match &args.config {
+        Some(path) => anyhow::anyhow!("config {}: {e}", path.display()),
+        None => anyhow::anyhow!("--camera-height: {e}"),
+    })?;
     let inputs = open_sequences(&args.data, args.seq.as_deref())
         .with_context(|| format!("opening the sequences of {}", args.data.display()))?;
+    // Before anything is written: a sequence of fewer than 2 frames cannot be reconstructed.
+    if let Some(input) = inputs.iter().find(|i| i.image_paths.len() < 2) {
+        let folder = input
+            .image_paths
+            .first()
+            .and_then(|p| p.parent())
+            .unwrap_or(&args.data);
+        anyhow::bail!(
+            "{}: sequence {} has {} frame(s); a reconstruction needs at least 2",
+            folder.display(),
+            input.name,
+            input.image_paths.len()
+        );
+    }
     let layout = RunLayout::new(&args.out);
     let config_file = layout.reconstruction_config_file();
     let resolved = toml::to_string_pretty(&config).context("serialising the resolved config")?;
     ba2det_data::io::write_atomic(&config_file, resolved.as_bytes())
         .with_context(|| format!("writing the resolved config {}", config_file.display()))?;
     let results = reconstruct_sequences(&inputs, &config, &layout, args.jobs, true)?;
-    let mut failed = 0;
+    let mut failures = Vec::new();
     for (input, result) in inputs.iter().zip(results) {
         match result {
             Ok(report) => report.summary().into_iter().for_each(|line| println!("{line}")),
-            Err(e) => {
-                failed += 1;
-                eprintln!("error: reconstructing sequence {}: {e:#}", input.name);
-            }
+            Err(e) => failures.push(format!("reconstructing sequence {}: {e:#}", input.name)),
         }
     }
-    if failed > 0 {
-        anyhow::bail!("{failed} sequence(s) failed");
+    // One failure is the error's one line; several are listed first, then counted.
+    match failures.len() {
+        0 => {}
+        1 => anyhow::bail!("{}", failures[0]),
+        n => {
+            for failure in &failures {
+                eprintln!("error: {failure}");
+            }
+            anyhow::bail!("{n} sequences failed");
+        }
     }
     println!("outputs in {}", layout.reconstruction_root().display());
     Ok(())

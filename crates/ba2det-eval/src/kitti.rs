@@ -126,6 +126,7 @@ impl KittiMetric {
 
 /// IoU thresholds at which one class is scored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ClassIouThresholds {
     /// The class.
     pub class: ObjectClass,

@@ -48,6 +48,51 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> 
     result.map_err(io_error(path))
 }
 
+/// `bytes` of a SafeTensors file with its JSON header rewritten in a canonical form: keys in sorted order at
+/// every level, compact, space-padded to a multiple of 8 bytes as the format asks. burn-store writes the
+/// `__metadata__` map in the order of a randomly seeded hash map, so two saves of the same weights would
+/// otherwise differ in their header; the tensor entries keep their data offsets, so the data is untouched.
+///
+/// # Errors
+/// A message when the header cannot be read (shorter than its declared length, not JSON, not an object).
+pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
+    fn sorted(value: serde_json::Value) -> serde_json::Value {
+        match value {
+            serde_json::Value::Object(map) => {
+                let entries: std::collections::BTreeMap<String, serde_json::Value> =
+                    map.into_iter().map(|(k, v)| (k, sorted(v))).collect();
+                serde_json::Value::Object(entries.into_iter().collect())
+            }
+            serde_json::Value::Array(items) => {
+                serde_json::Value::Array(items.into_iter().map(sorted).collect())
+            }
+            other => other,
+        }
+    }
+    let length = bytes
+        .get(..8)
+        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+        .map(u64::from_le_bytes)
+        .ok_or("shorter than the 8-byte header length")?;
+    let end = usize::try_from(length)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&end| end <= bytes.len())
+        .ok_or_else(|| format!("header length {length} exceeds the file's {} bytes", bytes.len()))?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&bytes[8..end]).map_err(|e| format!("header is not JSON: {e}"))?;
+    if !header.is_object() {
+        return Err("header is not a JSON object".into());
+    }
+    let mut text = serde_json::to_vec(&sorted(header)).map_err(|e| e.to_string())?;
+    text.resize(text.len().next_multiple_of(8), b' ');
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
+}
+
 /// The checkpoint folder for `path`: the folder itself, or the parent of a `model.safetensors` / `model.json`.
 pub fn checkpoint_dir(path: &Path) -> PathBuf {
     if path.is_file() {
@@ -72,6 +117,10 @@ pub fn save_checkpoint(dir: &Path, model: &Detector, config: &DetectorConfig) ->
     let bytes = store.get_bytes().map_err(|e| ModelError::Weights {
         path: weights.clone(),
         reason: e.to_string(),
+    })?;
+    let bytes = canonical_safetensors(&bytes).map_err(|reason| ModelError::Weights {
+        path: weights.clone(),
+        reason,
     })?;
     write_atomic(&weights, &bytes)?;
     let config_path = dir.join(CONFIG_FILE);
@@ -109,6 +158,25 @@ pub fn load_checkpoint(path: &Path, device: &Device) -> Result<(Detector, Detect
     Ok((model, config))
 }
 
+/// burn-store's message for a file of another network lists every tensor of another shape (dozens); this keeps
+/// the first and counts the others, so that the error stays one readable line.
+fn first_of_import_errors(message: &str) -> String {
+    const ITEM: &str = "ShapeMismatch {";
+    let count = message.matches(ITEM).count();
+    let Some(start) = message.find(ITEM) else {
+        return message.to_string();
+    };
+    match message[start + ITEM.len()..].find(ITEM) {
+        Some(next) if count > 1 => {
+            let first = message[start..start + ITEM.len() + next].trim_end_matches([',', ' ']);
+            format!(
+                "the weights are another network's: {count} tensors have another shape, the first {first}"
+            )
+        }
+        _ => format!("the weights are another network's: {}", &message[start..]),
+    }
+}
+
 /// Applies the weights in `weights` (a SafeTensors file) to `model`; every tensor must match.
 ///
 /// # Errors
@@ -118,7 +186,7 @@ pub fn load_weights(model: &mut Detector, weights: &Path) -> Result<(), ModelErr
     let mut store = SafetensorsStore::from_bytes(Some(bytes)).allow_partial(false);
     let result = model.load_from(&mut store).map_err(|e| ModelError::Weights {
         path: weights.to_path_buf(),
-        reason: e.to_string(),
+        reason: first_of_import_errors(&e.to_string()),
     })?;
     if !result.errors.is_empty() || !result.missing.is_empty() {
         return Err(ModelError::Weights {
@@ -170,6 +238,43 @@ mod tests {
             .map(|(p, q)| (p - q).abs())
             .fold(0.0f32, f32::max);
         assert!(max_diff == 0.0, "outputs differ by up to {max_diff}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn two_saves_of_one_network_write_the_same_bytes_and_load_back() {
+        let device = Device::default();
+        let config = DetectorConfig {
+            input_width: 64,
+            input_height: 32,
+            ..DetectorConfig::default()
+        };
+        let model = config.init(&device);
+        let dir = std::env::temp_dir().join(format!("ba2det-ckpt-bytes-{}", std::process::id()));
+        let mut saved = Vec::new();
+        for name in ["a", "b", "c"] {
+            save_checkpoint(&dir.join(name), &model, &config).unwrap();
+            saved.push(std::fs::read(dir.join(name).join(WEIGHTS_FILE)).unwrap());
+        }
+        assert!(
+            saved[0] == saved[1] && saved[1] == saved[2],
+            "the weights files differ"
+        );
+        let length = u64::from_le_bytes(saved[0][..8].try_into().unwrap()) as usize;
+        assert_eq!(length % 8, 0);
+        let header = std::str::from_utf8(&saved[0][8..8 + length]).unwrap();
+        assert!(
+            header.contains("\"__metadata__\":{\"format\":\"safetensors\",\"producer\""),
+            "{header}"
+        );
+        load_checkpoint(&dir.join("a"), &device).unwrap();
+        // The header is canonical already: a second pass changes nothing.
+        assert_eq!(canonical_safetensors(&saved[0]).unwrap(), saved[0]);
+        assert!(
+            canonical_safetensors(&saved[0][..20])
+                .unwrap_err()
+                .contains("exceeds")
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -9,6 +9,7 @@ use crate::ModelError;
 
 /// One detected class and its mean 3D size, the prior the dimension head predicts a log-residual to.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ClassSpec {
     /// Class name as KITTI writes it (`Car`, `Pedestrian`, …).
     pub name: String,

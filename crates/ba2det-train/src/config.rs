@@ -201,6 +201,21 @@ impl Default for TrainingConfig {
     }
 }
 
+/// A TOML parse or deserialisation error of `text` as one line: `line L, column C: message` (the parser's own
+/// message spans several lines with a source excerpt; a CLI prints one line per error).
+pub fn toml_error_line(error: &toml::de::Error, text: &str) -> String {
+    let message = error.message().split_whitespace().collect::<Vec<_>>().join(" ");
+    match error.span() {
+        Some(span) => {
+            let before = &text.as_bytes()[..span.start.min(text.len())];
+            let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+            let column = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
+    }
+}
+
 impl TrainingConfig {
     /// Reads a TOML config; missing fields take their defaults.
     ///
@@ -213,7 +228,7 @@ impl TrainingConfig {
         })?;
         let config: Self = toml::from_str(&text).map_err(|e| TrainError::Config {
             path: path.to_path_buf(),
-            reason: e.to_string(),
+            reason: toml_error_line(&e, &text),
         })?;
         config.validate().map_err(|reason| TrainError::Config {
             path: path.to_path_buf(),
@@ -243,6 +258,63 @@ impl TrainingConfig {
         }
         if self.epochs == 0 {
             return Err("epochs must be positive".into());
+        }
+        let o = &self.optimizer;
+        let a = &self.data.augment;
+        let unit = |v: f64| (0.0..=1.0).contains(&v);
+        let checks: [(&str, f64, bool, &str); 9] = [
+            (
+                "optimizer.weight_decay",
+                o.weight_decay,
+                o.weight_decay.is_finite() && o.weight_decay >= 0.0,
+                "≥ 0",
+            ),
+            (
+                "optimizer.final_fraction",
+                o.final_fraction,
+                unit(o.final_fraction),
+                "in [0, 1]",
+            ),
+            (
+                "optimizer.clip_grad_norm",
+                o.clip_grad_norm.unwrap_or(1.0),
+                o.clip_grad_norm.is_none_or(|c| c.is_finite() && c > 0.0),
+                "> 0",
+            ),
+            (
+                "data.max_depth",
+                self.data.max_depth,
+                self.data.max_depth > 0.0,
+                "> 0",
+            ),
+            (
+                "data.augment.flip_probability",
+                a.flip_probability,
+                unit(a.flip_probability),
+                "in [0, 1]",
+            ),
+            (
+                "data.augment.brightness",
+                a.brightness,
+                unit(a.brightness),
+                "in [0, 1]",
+            ),
+            ("data.augment.contrast", a.contrast, unit(a.contrast), "in [0, 1]"),
+            (
+                "data.augment.saturation",
+                a.saturation,
+                unit(a.saturation),
+                "in [0, 1]",
+            ),
+            (
+                "validation.max_distance",
+                self.validation.max_distance,
+                self.validation.max_distance.is_finite() && self.validation.max_distance > 0.0,
+                "> 0",
+            ),
+        ];
+        if let Some((name, value, _, range)) = checks.iter().find(|c| !c.2) {
+            return Err(format!("{name} must be {range}, got {value}"));
         }
         Ok(())
     }

@@ -110,6 +110,14 @@ pub enum TrainError {
         /// What failed.
         reason: String,
     },
+    /// A training checkpoint's optimiser state cannot be written, read or applied.
+    #[error("{path}: {reason}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
     /// A value cannot be serialised for a fingerprint of a stage's inputs.
     #[error("fingerprinting {what}: {source}")]
     Fingerprint {

@@ -9,6 +9,7 @@
 //! a `Device`.
 //!
 //! [`detect`] runs a trained detector over images, folders or videos (what `ba2det-cli detect` calls).
+//! [`fuzz`] mutates valid input files byte-wise and feeds them to every parser (`examples/fuzz.rs`).
 
 #![deny(missing_docs)]
 
@@ -19,6 +20,7 @@ pub mod dataset;
 pub mod demo;
 pub mod detect;
 mod error;
+pub mod fuzz;
 pub mod inference;
 pub mod relabel;
 pub mod report;

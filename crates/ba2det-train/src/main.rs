@@ -10,12 +10,13 @@
 //! several backends built in, `BURN_DEVICE=cuda|wgpu|flex|ndarray` picks one).
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use anyhow::Context;
 use ba2det_train::demo::DemoRunConfig;
 use ba2det_train::stages::{run_gba, run_lba, run_retrain};
 use ba2det_train::{Stage, StageOptions, TrainOptions, TrainingConfig, train_supervised};
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 
 /// Train a ba2det model.
 #[derive(Parser, Debug)]
@@ -56,7 +57,9 @@ struct Cli {
     fresh: bool,
 }
 
-fn main() -> anyhow::Result<()> {
+/// Runs the command; an error is printed as one line (`error: …`, its causes joined by `: `) and the exit code is
+/// 1 (a panic, i.e. a bug, exits with 101; a usage error with clap's 2).
+fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -65,8 +68,63 @@ fn main() -> anyhow::Result<()> {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
+    match run(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // The causes joined by `: `, leaving out one that its outer error already quotes.
+            let mut parts: Vec<String> = Vec::new();
+            for cause in e.chain() {
+                let text = cause.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+                if !parts.last().is_some_and(|outer| outer.contains(&text)) {
+                    parts.push(text);
+                }
+            }
+            eprintln!("error: {}", parts.join(": "));
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The flags given that `cli.stage` does not use (each would be ignored silently otherwise).
+fn unused_flags(cli: &Cli) -> Vec<&'static str> {
+    let mut unused = Vec::new();
+    let supervised = cli.stage == Stage::Supervised;
+    if supervised && cli.fresh {
+        unused.push("--fresh");
+    }
+    if supervised && cli.gt_fraction.is_some() {
+        unused.push("--gt-fraction");
+    }
+    if matches!(cli.stage, Stage::Supervised | Stage::Gba | Stage::Lba) && cli.rounds.is_some() {
+        unused.push("--rounds");
+    }
+    if !supervised && cli.resume {
+        unused.push("--resume");
+    }
+    if cli.stage == Stage::Gba && cli.max_steps.is_some() {
+        unused.push("--max-steps");
+    }
+    unused
+}
+
+fn run(cli: &Cli) -> anyhow::Result<()> {
+    let unused = unused_flags(cli);
+    if !unused.is_empty() {
+        let hint = if unused.contains(&"--resume") {
+            " (the stages reuse finished artefacts by themselves; --fresh recomputes them)"
+        } else {
+            ""
+        };
+        anyhow::bail!(
+            "--stage {} does not use {}{hint}",
+            cli.stage
+                .to_possible_value()
+                .map_or_else(String::new, |v| v.get_name().to_string()),
+            unused.join(", "),
+        );
+    }
     if cli.stage == Stage::Supervised {
-        return supervised(&cli);
+        return supervised(cli);
     }
     let mut file = DemoRunConfig::from_toml_file(&cli.config)?;
     let config = &mut file.stages;
@@ -107,6 +165,7 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--stage supervised`: trains the detector on the dataset's 3D ground truth.
 fn supervised(cli: &Cli) -> anyhow::Result<()> {
     let mut config = TrainingConfig::from_toml_file(&cli.config)?;
     if cli.max_steps.is_some() {

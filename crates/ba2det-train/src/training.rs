@@ -10,12 +10,22 @@
 //! ```text
 //! RUN/
 //!   config.toml                  the resolved TrainingConfig (written before step 0)
-//!   checkpoints/epoch-NNN/       model.safetensors + model.json after each epoch
+//!   checkpoints/epoch-NNN/       model.safetensors + model.json after each epoch, and the optimiser state:
+//!                                optimizer.bpk (AdamW's moments and step counts, burnpack) + optimizer.json
+//!                                (the parameter ids the state is keyed by, in module order: stable ids,
+//!                                see [`with_stable_param_ids`])
 //!   checkpoints/latest.json      the newest checkpoint, epochs done and step (what --resume reads)
 //!   model/                       the final checkpoint
 //!   train_log.csv, validation.csv, curves.png
 //!   summary.json                 the TrainSummary, written last (its presence marks a finished run)
 //! ```
+//!
+//! **Exact resume.** A run killed at any moment and resumed with `--resume` ends with the same weights, bit for
+//! bit, as one never interrupted: it restarts after the last finished epoch from that epoch's weights (batch-norm
+//! statistics included) and AdamW state, and every random choice is a pure function of the config's `seed`, the
+//! epoch and the item (the shuffle is seeded per epoch, the augmentation per item; the network draws no random
+//! numbers while training), so the RNG state needs no saving. The logs are written before the checkpoint and
+//! cut back to the checkpoint's step on resume.
 //!
 //! The labels come from the dataset's 3D ground truth ([`train_supervised`]) or from a label set folder of
 //! pseudo labels ([`train_detector`] with [`LabelSource::LabelSet`]); validation always scores against the
@@ -52,7 +62,7 @@ pub const RUN_CONFIG_FILE: &str = "config.toml";
 /// Options of a run that are not part of the config.
 #[derive(Debug, Clone, Default)]
 pub struct TrainOptions {
-    /// Continue from `RUN/checkpoints/latest.json` (weights, epoch and step; AdamW's moments restart).
+    /// Continue from `RUN/checkpoints/latest.json`: weights, AdamW state, epoch and step (see the module docs).
     pub resume: bool,
     /// Skip unreadable sequences and images with a warning instead of stopping.
     pub skip_bad: bool,
@@ -204,6 +214,7 @@ pub fn train_detector(
 
     let train_device = device.clone().autodiff();
     let latest_path = run.join(CHECKPOINTS_DIR).join("latest.json");
+    let mut optim = optimizer(&config.optimizer);
     let (mut model, first_epoch, mut step, mut last_checkpoint) = if options.resume && latest_path.is_file() {
         let latest: LatestCheckpoint = read_json(&latest_path)?;
         let (model, saved) = ba2det_model::load_checkpoint(&latest.checkpoint, &train_device)?;
@@ -213,6 +224,8 @@ pub fn train_detector(
                 reason: "the checkpoint's model config differs from the run's config".into(),
             });
         }
+        let model = with_stable_param_ids(model);
+        optim = optim.load_record(load_optimizer_state(&latest.checkpoint, &model)?);
         tracing::info!(
             "resuming after epoch {} (step {}) from {}",
             latest.epochs_done,
@@ -223,9 +236,13 @@ pub fn train_detector(
     } else {
         // Seeded so that two runs of one config start from the same weights (the backend's RNG may be global).
         train_device.seed(config.seed);
-        (config.model.init(&train_device), 0, 0, None)
+        (
+            with_stable_param_ids(config.model.init(&train_device)),
+            0,
+            0,
+            None,
+        )
     };
-    let mut optim = optimizer(&config.optimizer);
 
     let batch_size = config.data.batch_size;
     let batches_per_epoch = train.items().len().div_ceil(batch_size);
@@ -235,10 +252,21 @@ pub fn train_detector(
     }
     let batcher = DetectionBatcher::new(config.model.clone(), config.data.clone());
     let loss_header = format!("step,epoch,learning_rate,{}", LOSS_NAMES.join(","));
+    // The logs are written before each checkpoint: rows past the checkpoint resumed from are redone.
     let (mut log_rows, mut val_rows) = if options.resume {
+        let before = |rows: Vec<String>, limit: usize| -> Vec<String> {
+            rows.into_iter()
+                .filter(|r| {
+                    r.split(',')
+                        .next()
+                        .and_then(|v| v.parse::<usize>().ok())
+                        .is_some_and(|v| v < limit)
+                })
+                .collect()
+        };
         (
-            read_csv_rows(&run.join(TRAIN_LOG)),
-            read_csv_rows(&run.join(VALIDATION_LOG)),
+            before(read_csv_rows(&run.join(TRAIN_LOG)), step),
+            before(read_csv_rows(&run.join(VALIDATION_LOG)), first_epoch + 1),
         )
     } else {
         (Vec::new(), Vec::new())
@@ -308,18 +336,6 @@ pub fn train_detector(
         epoch += 1;
 
         let inference = model.valid();
-        let checkpoint = run.join(CHECKPOINTS_DIR).join(format!("epoch-{epoch:03}"));
-        save_checkpoint(&checkpoint, &inference, &config.model)?;
-        write_json_atomic(
-            &latest_path,
-            &LatestCheckpoint {
-                epochs_done: epoch,
-                step,
-                checkpoint: checkpoint.clone(),
-            },
-        )?;
-        last_checkpoint = Some(checkpoint);
-
         let last_epoch = epoch >= config.epochs || step >= total_steps;
         let every = config.validation.every_epochs;
         if !val.items().is_empty() && every > 0 && (epoch % every == 0 || last_epoch) {
@@ -351,6 +367,20 @@ pub fn train_detector(
             validation.push((epoch, m));
         }
         write_curves(run, &loss_header, &log_rows, &val_rows)?;
+        // Last: the checkpoint, then `latest.json` naming it (a kill before the rename resumes from the
+        // previous epoch, whose logs are cut back to it).
+        let checkpoint = run.join(CHECKPOINTS_DIR).join(format!("epoch-{epoch:03}"));
+        save_checkpoint(&checkpoint, &inference, &config.model)?;
+        save_optimizer_state(&checkpoint, &optim, &model)?;
+        write_json_atomic(
+            &latest_path,
+            &LatestCheckpoint {
+                epochs_done: epoch,
+                step,
+                checkpoint: checkpoint.clone(),
+            },
+        )?;
+        last_checkpoint = Some(checkpoint);
     }
     bar.finish_and_clear();
 
@@ -369,6 +399,144 @@ pub fn train_detector(
     };
     write_json_atomic(&summary_path, &summary)?;
     Ok(summary)
+}
+
+/// The optimiser state file inside a checkpoint folder (burnpack, AdamW's moments and step counts).
+pub const OPTIMIZER_FILE: &str = "optimizer.bpk";
+/// The parameter ids of [`OPTIMIZER_FILE`] in module order, inside a checkpoint folder.
+pub const OPTIMIZER_IDS_FILE: &str = "optimizer.json";
+
+/// `optimizer.json`: the ids the optimiser state is keyed by, in the order the module visits its parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptimizerIds {
+    param_ids: Vec<u64>,
+}
+
+/// Collects the ids of a module's float parameters in visiting order.
+struct CollectIds(Vec<u64>);
+
+impl burn::module::ModuleVisitor for CollectIds {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        self.0.push(param.id.val());
+    }
+}
+
+/// Gives a module's float parameters the ids `ids`, in visiting order.
+struct AssignIds<'a> {
+    ids: &'a [u64],
+    seen: usize,
+}
+
+impl burn::module::ModuleMapper for AssignIds<'_> {
+    fn map_float<const D: usize>(
+        &mut self,
+        mut param: burn::module::Param<Tensor<D>>,
+    ) -> burn::module::Param<Tensor<D>> {
+        if let Some(&id) = self.ids.get(self.seen) {
+            param.id = burn::module::ParamId::from(id);
+        }
+        self.seen += 1;
+        param
+    }
+}
+
+/// The first of the ids [`with_stable_param_ids`] gives (`ba2d` in ASCII, then the parameter's index).
+const STABLE_PARAM_ID_BASE: u64 = 0x6261_3264_0000_0000;
+
+/// `model` with its float parameters numbered [`STABLE_PARAM_ID_BASE`] + their index in visiting order, instead
+/// of burn's random ids: the optimiser state is keyed by these ids, so that two runs (and a resumed one) write
+/// the same bytes and a checkpoint's state fits the network rebuilt from it.
+pub fn with_stable_param_ids(model: Detector) -> Detector {
+    let mut count = CollectIds(Vec::new());
+    model.visit(&mut count);
+    let ids: Vec<u64> = (0..count.0.len() as u64)
+        .map(|i| STABLE_PARAM_ID_BASE + i)
+        .collect();
+    model.map(&mut AssignIds { ids: &ids, seen: 0 })
+}
+
+/// Saves `optim`'s state for `model` into the checkpoint folder `dir`: [`OPTIMIZER_FILE`] with its tensors in
+/// name order (burn writes them in hash-map order, which differs between runs) and [`OPTIMIZER_IDS_FILE`], each
+/// atomically.
+///
+/// # Errors
+/// [`TrainError::Checkpoint`] or a dataset I/O error naming the file.
+fn save_optimizer_state(dir: &Path, optim: &ModuleOptimizer, model: &Detector) -> Result<(), TrainError> {
+    use burn::store::burn_pack::{Reader, Writer};
+    let path = dir.join(OPTIMIZER_FILE);
+    let checkpoint_error = |reason: String| TrainError::Checkpoint {
+        path: path.clone(),
+        reason,
+    };
+    let bytes = optim
+        .to_record()
+        .into_bytes()
+        .map_err(|e| checkpoint_error(e.to_string()))?;
+    let reader = Reader::from_bytes(bytes).map_err(|e| checkpoint_error(e.to_string()))?;
+    let scalars = reader.scalars().clone();
+    let metadata = reader.metadata().clone();
+    let mut tensors = reader
+        .into_tensors()
+        .map_err(|e| checkpoint_error(e.to_string()))?;
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut writer = Writer::new(tensors);
+    for (key, value) in &scalars {
+        writer = writer.with_scalar(key, *value);
+    }
+    for (key, value) in &metadata {
+        writer = writer.with_metadata(key, value);
+    }
+    let bytes = writer.into_bytes().map_err(|e| checkpoint_error(e.to_string()))?;
+    write_atomic(&path, &bytes)?;
+    write_json_atomic(
+        &dir.join(OPTIMIZER_IDS_FILE),
+        &OptimizerIds {
+            param_ids: stable_ids(model),
+        },
+    )?;
+    Ok(())
+}
+
+/// The ids [`with_stable_param_ids`] gave `model`'s parameters. The batch-norm running statistics keep ids of
+/// their own (burn's `RunningState` ignores a mapper's id); they are not trained, so the optimiser state never
+/// names them.
+fn stable_ids(model: &Detector) -> Vec<u64> {
+    let mut ids = CollectIds(Vec::new());
+    model.visit(&mut ids);
+    ids.0
+        .into_iter()
+        .filter(|id| id.wrapping_sub(STABLE_PARAM_ID_BASE) < 1 << 32)
+        .collect()
+}
+
+/// Reads the optimiser state of the checkpoint folder `dir` for `model` (numbered by
+/// [`with_stable_param_ids`]).
+///
+/// # Errors
+/// [`TrainError::Checkpoint`] naming the file when it is missing, corrupt or made for another network.
+fn load_optimizer_state(dir: &Path, model: &Detector) -> Result<burn::optim::OptimizerRecord, TrainError> {
+    let path = dir.join(OPTIMIZER_FILE);
+    let ids_path = dir.join(OPTIMIZER_IDS_FILE);
+    let saved: OptimizerIds = read_json(&ids_path)?;
+    let ids = stable_ids(model);
+    if saved.param_ids != ids {
+        return Err(TrainError::Checkpoint {
+            path: ids_path,
+            reason: format!(
+                "the optimiser state is for another network: {} parameters, this one has {}",
+                saved.param_ids.len(),
+                ids.len()
+            ),
+        });
+    }
+    let bytes = std::fs::read(&path).map_err(|e| TrainError::io("reading", &path, e))?;
+    burn::optim::OptimizerRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes)).map_err(|e| {
+        TrainError::Checkpoint {
+            path: path.clone(),
+            reason: format!("cannot read the optimiser state: {e}"),
+        }
+    })
 }
 
 /// The run's AdamW with its weight decay and gradient clipping.
@@ -522,8 +690,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (data, run) = (dir.path().join("data"), dir.path().join("run"));
         tiny_dataset(&data);
+        // Cut inside the pixel data: the header (read when the sequence is loaded) is whole, the decoding of the
+        // frame fails. (A file whose header does not read already fails the sequence's load, naming it, and
+        // `skip_bad` skips that sequence.)
         let bad = data.join("image_02/0000/000001.png");
-        std::fs::write(&bad, b"not a png").unwrap();
+        let bytes = std::fs::read(&bad).unwrap();
+        std::fs::write(&bad, &bytes[..bytes.len() / 2]).unwrap();
         let config = TrainingConfig {
             max_steps: Some(3),
             ..tiny_config()

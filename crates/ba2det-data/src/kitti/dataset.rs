@@ -157,29 +157,41 @@ impl TrackingDataset {
         }
         let calib = super::read_calib(&calib_path)?;
         let frames = list_frames(&self.image_dir(name))?;
-        let first = frames
-            .first()
-            .map(|f| f.image_path.as_path())
-            .unwrap_or(Path::new(""));
-        let (width, height) = image::image_dimensions(first).map_err(|e| DatasetError::Image {
-            path: first.into(),
-            source: e,
-        })?;
+        let (width, height) = check_image_sizes(&frames)?;
         let camera = calib
             .camera(width, height)
             .map_err(|e| DatasetError::invalid(&calib_path, e.to_string()))?;
         let label_path = self.file("label_02", name, "txt");
         let labels = if label_path.is_file() {
-            super::read_tracking_labels(&label_path)?
+            let numbered = super::tracking::read_numbered_tracking_labels(&label_path)?;
+            check_labels(&numbered, &label_path, &frames, width, height)?;
+            numbered.into_iter().map(|(_, label)| label).collect()
         } else {
             Vec::new()
         };
         let poses_path = self.file("poses", name, "txt");
         let oxts_path = self.file("oxts", name, "txt");
         let poses = if poses_path.is_file() {
-            Some(super::read_poses(&poses_path)?)
+            let poses = super::read_poses(&poses_path)?;
+            check_pose_rows(poses.len(), &poses_path, &frames, "pose")?;
+            Some(poses)
         } else if oxts_path.is_file() {
-            Some(super::poses_from_oxts(&super::read_oxts(&oxts_path)?, &calib))
+            let packets = super::read_oxts(&oxts_path)?;
+            check_pose_rows(packets.len(), &oxts_path, &frames, "OXTS packet")?;
+            let poses = super::poses_from_oxts(&packets, &calib);
+            if let Some(i) = poses
+                .iter()
+                .position(|p| !p.to_matrix3x4().iter().all(|v| v.is_finite()))
+            {
+                return Err(DatasetError::invalid(
+                    &oxts_path,
+                    format!(
+                        "the pose of frame {i} from these packets and {} is not finite",
+                        calib_path.display()
+                    ),
+                ));
+            }
+            Some(poses)
         } else {
             None
         };
@@ -198,6 +210,139 @@ impl TrackingDataset {
             poses,
             meta,
         })
+    }
+}
+
+/// The size of the sequence's images, read from every image's header: all must have the size of the first.
+///
+/// # Errors
+/// [`DatasetError::Image`] naming an image whose header cannot be read (empty, not an image, truncated before
+/// its size); [`DatasetError::Invalid`] naming the first image of another size, with both sizes.
+fn check_image_sizes(frames: &[Frame]) -> Result<(u32, u32), DatasetError> {
+    let size_of = |path: &Path| {
+        image::image_dimensions(path).map_err(|e| DatasetError::Image {
+            path: path.into(),
+            source: e,
+        })
+    };
+    let Some(first) = frames.first() else {
+        return Err(DatasetError::invalid("", "a sequence without frames"));
+    };
+    let size = size_of(&first.image_path)?;
+    for frame in &frames[1..] {
+        let other = size_of(&frame.image_path)?;
+        if other != size {
+            return Err(DatasetError::invalid(
+                &frame.image_path,
+                format!(
+                    "frame {} is {}×{} pixels, but the sequence's first image {} is {}×{} (every frame of a \
+                     sequence must have one size)",
+                    frame.index,
+                    other.0,
+                    other.1,
+                    first.image_path.display(),
+                    size.0,
+                    size.1
+                ),
+            ));
+        }
+    }
+    Ok(size)
+}
+
+/// Checks the labels of a sequence against its images: every 2D box has a positive width and height and
+/// overlaps the `width` × `height` image, known 3D sizes are positive, and — when the image folder holds the
+/// whole video (frames `0..=N` without a gap) — no label names a frame past the last image. A folder with gaps
+/// is a sample of the video (as the shared test data is), whose labels may go on past its last image.
+///
+/// # Errors
+/// [`DatasetError::Parse`] naming the file, the line and the field.
+fn check_labels(
+    labels: &[(usize, TrackedObject)],
+    path: &Path,
+    frames: &[Frame],
+    width: u32,
+    height: u32,
+) -> Result<(), DatasetError> {
+    let last = frames.last().map_or(0, |f| f.index);
+    let whole_video = frames.iter().enumerate().all(|(i, f)| f.index as usize == i);
+    let (w, h) = (f64::from(width), f64::from(height));
+    for (line, label) in labels {
+        let line = *line;
+        let b = &label.object.bbox;
+        let corners = format!("[{}, {}, {}, {}]", b.x1, b.y1, b.x2, b.y2);
+        if b.x2 < b.x1 || b.y2 < b.y1 {
+            let field = if b.x2 < b.x1 { "bbox_right" } else { "bbox_bottom" };
+            return Err(DatasetError::parse(
+                path,
+                line,
+                field,
+                format!("negative size: box {corners} has its right/bottom edge before its left/top edge"),
+            ));
+        }
+        if b.x2 == b.x1 || b.y2 == b.y1 {
+            return Err(DatasetError::parse(
+                path,
+                line,
+                if b.x2 == b.x1 { "bbox_right" } else { "bbox_bottom" },
+                format!(
+                    "zero area: box {corners} is {} × {} pixels",
+                    b.x2 - b.x1,
+                    b.y2 - b.y1
+                ),
+            ));
+        }
+        if b.x2 <= 0.0 || b.y2 <= 0.0 || b.x1 >= w || b.y1 >= h {
+            return Err(DatasetError::parse(
+                path,
+                line,
+                "bbox_left",
+                format!("box {corners} lies outside the {width}×{height} image"),
+            ));
+        }
+        let d = &label.object.dimensions;
+        for (field, value) in [("height", d.height), ("width", d.width), ("length", d.length)] {
+            if value <= 0.0 && (value - super::UNKNOWN_3D).abs() > 1e-6 {
+                return Err(DatasetError::parse(
+                    path,
+                    line,
+                    field,
+                    format!(
+                        "3D size {value} m is not positive (KITTI writes {} for unknown)",
+                        super::UNKNOWN_3D
+                    ),
+                ));
+            }
+        }
+        if whole_video && label.frame > last {
+            return Err(DatasetError::parse(
+                path,
+                line,
+                "frame",
+                format!(
+                    "frame {} is past the last image (frame {last}) of the sequence's image folder",
+                    label.frame
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Checks that a pose source (`poses/SSSS.txt` or `oxts/SSSS.txt`) has a row for every frame of the sequence.
+///
+/// # Errors
+/// [`DatasetError::Invalid`] naming the file, its row count and the first frame without a row.
+fn check_pose_rows(rows: usize, path: &Path, frames: &[Frame], what: &str) -> Result<(), DatasetError> {
+    match frames.iter().find(|f| f.index as usize >= rows) {
+        Some(frame) => Err(DatasetError::invalid(
+            path,
+            format!(
+                "{rows} {what} rows, but the image folder has frame {} (one row per frame index from 0 is needed)",
+                frame.index
+            ),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -418,6 +563,138 @@ pub(crate) mod tests {
         std::fs::remove_file(dir.path().join("calib/0007.txt")).unwrap();
         let err = dataset.load_sequence("0007").unwrap_err();
         assert!(err.to_string().contains("calib/0007.txt"), "{err}");
+    }
+
+    #[test]
+    fn a_frame_of_another_size_is_named_with_both_sizes() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        let other = image::RgbImage::new(30, 20);
+        crate::io::write_png_atomic(&dir.path().join("image_02/0007/000002.png"), &other).unwrap();
+        let err = TrackingDataset::open(dir.path())
+            .unwrap()
+            .load_sequence("0007")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("000002.png")
+                && err.contains("frame 2 is 30×20")
+                && err.contains("000000.png is 32×20"),
+            "{err}"
+        );
+    }
+
+    /// The parse error of loading the tiny layout with label line 2 replaced by `line`.
+    fn label_error(line: &str) -> (usize, String, String) {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        let path = dir.path().join("label_02/0007.txt");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let mut lines: Vec<&str> = text.lines().collect();
+        lines[1] = line;
+        std::fs::write(&path, lines.join("\n")).unwrap();
+        match TrackingDataset::open(dir.path()).unwrap().load_sequence("0007") {
+            Err(DatasetError::Parse {
+                line, field, reason, ..
+            }) => (line, field, reason),
+            other => panic!("expected a parse error for {line:?}, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn boxes_without_area_outside_the_image_or_past_the_last_frame_are_named_with_their_line() {
+        let label = |frame: u32, b: Box2d, hwl: [f64; 3]| {
+            let mut object = KittiObject::new_2d(ObjectClass::Car, b);
+            object.dimensions = ba2det_geom::Dimensions::new(hwl[0], hwl[1], hwl[2]);
+            TrackedObject {
+                frame,
+                track_id: 4,
+                object,
+            }
+            .to_tracking_line()
+        };
+        let unknown = [super::super::UNKNOWN_3D; 3];
+        let cases = [
+            (
+                label(1, Box2d::new(5.0, 3.0, 4.0, 9.0), unknown),
+                "bbox_right",
+                "negative size",
+            ),
+            (
+                label(1, Box2d::new(5.0, 9.0, 8.0, 9.0), unknown),
+                "bbox_bottom",
+                "zero area",
+            ),
+            (
+                label(1, Box2d::new(40.0, 3.0, 50.0, 9.0), unknown),
+                "bbox_left",
+                "outside the 32×20 image",
+            ),
+            (
+                label(1, Box2d::new(2.0, -9.0, 8.0, -1.0), unknown),
+                "bbox_left",
+                "outside",
+            ),
+            (
+                label(1, Box2d::new(2.0, 3.0, 8.0, 9.0), [1.5, -1.6, 3.9]),
+                "width",
+                "not positive",
+            ),
+            (
+                label(3, Box2d::new(2.0, 3.0, 8.0, 9.0), unknown),
+                "frame",
+                "past the last image (frame 2)",
+            ),
+        ];
+        for (line, field, reason) in cases {
+            let (at, f, r) = label_error(&line);
+            assert_eq!((at, f.as_str()), (2, field), "{line}: {r}");
+            assert!(r.contains(reason), "{line}: {r}");
+        }
+        // A box across the image edge is a truncated object, not an error.
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        let path = dir.path().join("label_02/0007.txt");
+        std::fs::write(&path, label(1, Box2d::new(-3.0, 2.0, 10.0, 25.0), unknown)).unwrap();
+        TrackingDataset::open(dir.path())
+            .unwrap()
+            .load_sequence("0007")
+            .unwrap();
+    }
+
+    #[test]
+    fn labels_past_the_last_image_of_a_sampled_folder_are_kept() {
+        // Frames 0 and 2 only: a sample of the video, whose labels may go on (as in the shared KITTI data).
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        std::fs::remove_file(dir.path().join("image_02/0007/000001.png")).unwrap();
+        let path = dir.path().join("label_02/0007.txt");
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str("9 4 Car 0 0 -10 2 3 8 9 -1000 -1000 -1000 -1000 -1000 -1000 -10\n");
+        std::fs::write(&path, text).unwrap();
+        let seq = TrackingDataset::open(dir.path())
+            .unwrap()
+            .load_sequence("0007")
+            .unwrap();
+        assert_eq!(seq.labels_in_frame(9).len(), 1);
+    }
+
+    #[test]
+    fn a_pose_file_without_a_row_for_every_frame_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        write_tiny_layout(dir.path());
+        let path = dir.path().join("poses/0007.txt");
+        let text = std::fs::read_to_string(&path).unwrap();
+        std::fs::write(&path, text.lines().take(2).collect::<Vec<_>>().join("\n")).unwrap();
+        let err = TrackingDataset::open(dir.path())
+            .unwrap()
+            .load_sequence("0007")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("poses/0007.txt") && err.contains("2 pose rows") && err.contains("frame 2"),
+            "{err}"
+        );
     }
 
     #[test]

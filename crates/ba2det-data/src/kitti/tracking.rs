@@ -34,6 +34,19 @@ pub fn parse_tracking_labels(text: &str, path: &Path) -> Result<Vec<TrackedObjec
         .collect()
 }
 
+/// Reads a tracking label file with the 1-based line number of each object (for checks that name the line).
+///
+/// # Errors
+/// As [`read_tracking_labels`].
+pub(crate) fn read_numbered_tracking_labels(
+    path: &Path,
+) -> Result<Vec<(usize, TrackedObject)>, DatasetError> {
+    let text = super::read_text(path)?;
+    super::content_lines(&text)
+        .map(|(line, content)| Ok((line, TrackedObject::parse_tracking_line(content, path, line)?)))
+        .collect()
+}
+
 /// The text of a tracking label file for `objects` (one line each, in the given order).
 pub fn format_tracking_labels(objects: &[TrackedObject]) -> String {
     let mut text = String::with_capacity(objects.len() * 120);

@@ -84,7 +84,8 @@ pub struct SynthConfig {
     pub view_distance: f64,
     /// Standard deviation of the sensor noise in 8-bit levels at mid-grey.
     pub noise_sigma: f64,
-    /// Objects with fewer visible pixels than this are treated as hidden (no label in that frame).
+    /// Objects with fewer visible pixels than this are treated as hidden (no label in that frame); so are
+    /// slivers one pixel wide or tall, whose box would have zero area.
     pub min_visible_pixels: u32,
 }
 

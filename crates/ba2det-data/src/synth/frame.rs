@@ -375,7 +375,9 @@ impl SequenceGenerator {
         let mut objects = Vec::new();
         for (k, range) in ranges {
             let (count, x1, y1, x2, y2) = stats[k + 1];
-            if count < self.min_visible_pixels {
+            // The box spans pixel centres x1..=x2, y1..=y2: a sliver one pixel wide or tall would be a box of
+            // zero area, which no label file may hold; it is left unlabelled like any object too small to see.
+            if count < self.min_visible_pixels || x1 == x2 || y1 == y2 {
                 continue;
             }
             let unoccluded = raster::coverage(&tris[range], w, h);

@@ -51,11 +51,12 @@ fn every_2d_box_bounds_exactly_the_visible_pixels_of_its_object() {
             checked += 1;
         }
         // Every object with enough visible pixels has a label; hidden ones have none.
-        for (&id, &(count, ..)) in &ext {
+        // A sliver one pixel wide or tall has none either (its box would have zero area).
+        for (&id, &(count, x1, y1, x2, y2)) in &ext {
             let labelled = f.objects.iter().any(|o| o.track_id == id as i64 - 1);
             assert_eq!(
                 labelled,
-                count >= config.min_visible_pixels,
+                count >= config.min_visible_pixels && x1 != x2 && y1 != y2,
                 "frame {i} id {id}: {count} pixels"
             );
         }
@@ -408,4 +409,34 @@ fn the_urban_scene_writes_the_same_bytes_as_before_scenes_existed() {
     let (files, hash) = tree_hash(dir.path());
     assert_eq!(files, 14);
     assert_eq!(hash, 0x38e6_3b78_ba72_27d3, "urban output changed: {hash:#018x}");
+}
+
+/// The case of issue 23: seed 9101, sequence 0000, frame 21 showed a car as one row of pixels and was labelled
+/// with the zero-height box [333, 174, 345, 174], which no label file may hold.
+#[test]
+fn a_one_pixel_sliver_is_not_labelled_with_a_zero_area_box() {
+    let config = SynthConfig {
+        seed: 9101,
+        ..SynthConfig::default()
+    };
+    let frame = SequenceGenerator::new(&config, 0)
+        .unwrap()
+        .render_frame(21)
+        .unwrap();
+    for o in &frame.objects {
+        assert!(
+            o.box2d.x2 > o.box2d.x1 && o.box2d.y2 > o.box2d.y1,
+            "track {}: box {:?}",
+            o.track_id,
+            o.box2d
+        );
+    }
+    let slivers: Vec<_> = extents(&frame)
+        .into_iter()
+        .filter(|(_, (count, x1, y1, x2, y2))| *count >= config.min_visible_pixels && (x1 == x2 || y1 == y2))
+        .collect();
+    assert!(
+        !slivers.is_empty(),
+        "the frame no longer shows the sliver this test is about"
+    );
 }

@@ -6,7 +6,7 @@ use crate::GeometryError;
 
 /// A robust loss `ρ(s)` on the squared norm `s = |r|²` of a whitened residual block.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum RobustLoss {
     /// Plain least squares, `ρ(s) = s`.
     Trivial,

@@ -118,7 +118,7 @@ impl Tracker3dConfig {
 /// 3365 → 263 with `BevGiou { max_cost: 1.5 }` (→ 1003 with `CenterDistance { max_distance_m: 3.0 }`), MOTA
 /// 0.719 → 0.833.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum FallbackAssociation {
     /// No second stage.
     None,

@@ -42,6 +42,7 @@ pub fn save_gba_checkpoint(
         .save_into(&mut store)
         .map_err(|e| weights_error(e.to_string()))?;
     let bytes = store.get_bytes().map_err(|e| weights_error(e.to_string()))?;
+    let bytes = crate::checkpoint::canonical_safetensors(&bytes).map_err(weights_error)?;
     write_atomic(&weights, &bytes)?;
     let config_path = dir.join(GBA_CONFIG_FILE);
     let json = serde_json::to_vec_pretty(config).map_err(|source| ModelError::ConfigFile {

@@ -52,6 +52,10 @@ pub fn reconstruct_sequences(
                     .and_then(|()| {
                         reconstruct_sequence(input, config, &dir, &|done, _| bar.set_position(done as u64))
                     });
+                if result.is_err() {
+                    // No partial output: the folder goes again when the failure left it empty.
+                    let _ = std::fs::remove_dir(&dir);
+                }
                 bar.finish_with_message(match &result {
                     Ok(r) if r.skipped.is_some() => "skipped".to_string(),
                     Ok(r) => format!("done, {:.1} frames/s", r.frames_per_second),

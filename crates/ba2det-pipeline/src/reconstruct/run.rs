@@ -113,13 +113,29 @@ pub fn evaluate_trajectory(recon: &Reconstruction, input: &SequenceInput) -> Opt
 ///
 /// # Errors
 /// [`PipelineError::Image`] when a frame cannot be decoded; [`PipelineError::Geometry`] when `config` is invalid
-/// ([`SfmConfig::validate`]) or a frame has the wrong size.
+/// ([`SfmConfig::validate`]) or a frame has the wrong size; [`PipelineError::Invalid`] naming the image folder
+/// when the sequence has fewer than 2 frames.
 pub fn run_sfm(
     input: &SequenceInput,
     config: &SfmConfig,
     progress: &dyn Fn(usize, usize),
 ) -> Result<(SfmOutcome, f64), PipelineError> {
     config.validate()?;
+    if input.image_paths.len() < 2 {
+        let folder = input
+            .image_paths
+            .first()
+            .and_then(|p| p.parent())
+            .map_or_else(|| PathBuf::from(&input.name), Path::to_path_buf);
+        return Err(PipelineError::Invalid {
+            path: folder,
+            reason: format!(
+                "sequence {} has {} frame(s); a reconstruction needs at least 2",
+                input.name,
+                input.image_paths.len()
+            ),
+        });
+    }
     let mut sfm = SequentialSfm::new(input.camera, config.clone());
     let mut loading = 0.0;
     let total = input.image_paths.len();

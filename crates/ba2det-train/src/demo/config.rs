@@ -100,13 +100,11 @@ impl DemoRunConfig {
     /// Parses a whole-run config; missing fields take their defaults. Does not validate.
     ///
     /// # Errors
-    /// The TOML parser's or deserialiser's message (with the line) for malformed TOML, an unknown field or a
-    /// value of the wrong type, in either part.
+    /// The TOML parser's or deserialiser's message on one line, with the line and column
+    /// ([`crate::config::toml_error_line`]), for malformed TOML, an unknown field or a value of the wrong type,
+    /// in either part.
     pub fn from_toml_str(text: &str) -> Result<Self, String> {
-        let with_input = |mut e: toml::de::Error| {
-            e.set_input(Some(text));
-            e.to_string()
-        };
+        let with_input = |e: toml::de::Error| crate::config::toml_error_line(&e, text);
         let mut root = toml::de::DeTable::parse(text).map_err(with_input)?;
         let demo = root.get_mut().remove("demo");
         let stages = Ba2detConfig::deserialize(toml::de::Deserializer::from(root)).map_err(with_input)?;

@@ -69,7 +69,8 @@ impl Ba2detConfig {
             reason,
         };
         let text = std::fs::read_to_string(path).map_err(|e| config_error(e.to_string()))?;
-        let config: Self = toml::from_str(&text).map_err(|e| config_error(e.to_string()))?;
+        let config: Self =
+            toml::from_str(&text).map_err(|e| config_error(crate::config::toml_error_line(&e, &text)))?;
         config.validate().map_err(config_error)?;
         Ok(config)
     }
