@@ -171,6 +171,31 @@ fn rendering_does_not_depend_on_the_thread_count() {
     assert_eq!(many.objects, one.objects);
 }
 
+/// Every file of a dataset (PNG frames, labels, calibration, poses, meta) has the same bytes on 1 and on 2
+/// threads.
+#[test]
+fn a_whole_dataset_has_the_same_bytes_on_one_and_on_two_threads() {
+    let config = SynthConfig {
+        sequences: 2,
+        frames: 3,
+        scale: 0.25,
+        ..SynthConfig::default()
+    };
+    let hash_on = |threads: usize| {
+        let dir = tempfile::tempdir().unwrap();
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| generate_dataset(&config, dir.path(), &mut |_| {}))
+            .unwrap();
+        tree_hash(dir.path())
+    };
+    let (one, two) = (hash_on(1), hash_on(2));
+    assert!(one.0 > 10, "{one:?}");
+    assert_eq!(one, two);
+}
+
 #[test]
 fn the_stop_sequence_stands_still_while_traffic_moves() {
     let config = SynthConfig {
