@@ -442,7 +442,7 @@ impl burn::module::ModuleMapper for AssignIds<'_> {
 }
 
 /// The first of the ids [`with_stable_param_ids`] gives (`ba2d` in ASCII, then the parameter's index).
-const STABLE_PARAM_ID_BASE: u64 = 0x6261_3264_0000_0000;
+pub const STABLE_PARAM_ID_BASE: u64 = 0x6261_3264_0000_0000;
 
 /// `model` with its float parameters numbered [`STABLE_PARAM_ID_BASE`] + their index in visiting order, instead
 /// of burn's random ids: the optimiser state is keyed by these ids, so that two runs (and a resumed one) write
