@@ -181,7 +181,7 @@ fn bad_images_are_named() {
     eprintln!("one frame: {line}");
 
     std::fs::remove_file(data.join("image_02/0000/000000.png")).unwrap();
-    let line = reconstruct_fails(&data, &s.out(), &[], &["image_02/0000", "no PNG image"]);
+    let line = reconstruct_fails(&data, &s.out(), &[], &["image_02/0000", "holds no PNG"]);
     eprintln!("no frame: {line}");
 }
 

@@ -355,13 +355,15 @@ fn check_labels(
         }
         let d = &label.object.dimensions;
         for (field, value) in [("height", d.height), ("width", d.width), ("length", d.length)] {
-            if value <= 0.0 && (value - super::UNKNOWN_3D).abs() > 1e-6 {
+            // KITTI's own files write -1000 for an unknown size, its 2D detection results -1.
+            let unknown = (value - super::UNKNOWN_3D).abs() < 1e-6 || value == -1.0;
+            if value <= 0.0 && !unknown {
                 return Err(DatasetError::parse(
                     path,
                     line,
                     field,
                     format!(
-                        "3D size {value} m is not positive (KITTI writes {} for unknown)",
+                        "3D size {value} m is not positive (KITTI writes {} or -1 for unknown)",
                         super::UNKNOWN_3D
                     ),
                 ));

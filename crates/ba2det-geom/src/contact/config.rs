@@ -104,7 +104,11 @@ impl ContactConfig {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
         let checks: [(&'static str, f64, bool); 19] = [
-            ("contact point_sigma_m (> 0)", self.point_sigma_m, positive(self.point_sigma_m)),
+            (
+                "contact point_sigma_m (> 0)",
+                self.point_sigma_m,
+                positive(self.point_sigma_m),
+            ),
             (
                 "contact road_yaw_sigma (≥ 0)",
                 self.road_yaw_sigma,
@@ -120,7 +124,11 @@ impl ContactConfig {
                 self.min_box_height_px,
                 self.min_box_height_px >= 0.0,
             ),
-            ("contact edge_huber_px (> 0)", self.edge_huber_px, positive(self.edge_huber_px)),
+            (
+                "contact edge_huber_px (> 0)",
+                self.edge_huber_px,
+                positive(self.edge_huber_px),
+            ),
             (
                 "contact border_margin_px (≥ 0)",
                 self.border_margin_px,
@@ -152,9 +160,21 @@ impl ContactConfig {
                 unit(self.moving_min_agreement),
             ),
             ("contact fps (> 0)", self.fps, positive(self.fps)),
-            ("contact accel_sigma_mps2 (> 0)", self.accel_sigma_mps2, positive(self.accel_sigma_mps2)),
-            ("contact yaw_rate_sigma (> 0)", self.yaw_rate_sigma, positive(self.yaw_rate_sigma)),
-            ("contact yaw_accel_sigma (> 0)", self.yaw_accel_sigma, positive(self.yaw_accel_sigma)),
+            (
+                "contact accel_sigma_mps2 (> 0)",
+                self.accel_sigma_mps2,
+                positive(self.accel_sigma_mps2),
+            ),
+            (
+                "contact yaw_rate_sigma (> 0)",
+                self.yaw_rate_sigma,
+                positive(self.yaw_rate_sigma),
+            ),
+            (
+                "contact yaw_accel_sigma (> 0)",
+                self.yaw_accel_sigma,
+                positive(self.yaw_accel_sigma),
+            ),
             (
                 "contact lateral_sigma_mps (> 0)",
                 self.lateral_sigma_mps,
@@ -165,8 +185,16 @@ impl ContactConfig {
                 self.min_heading_travel_m,
                 self.min_heading_travel_m >= 0.0,
             ),
-            ("contact max_speed_mps (> 0)", self.max_speed_mps, positive(self.max_speed_mps)),
-            ("contact max_distance_m (> 0)", self.max_distance_m, positive(self.max_distance_m)),
+            (
+                "contact max_speed_mps (> 0)",
+                self.max_speed_mps,
+                positive(self.max_speed_mps),
+            ),
+            (
+                "contact max_distance_m (> 0)",
+                self.max_distance_m,
+                positive(self.max_distance_m),
+            ),
         ];
         match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
             Some((what, v, _)) => Err(GeometryError::Invalid {

@@ -126,7 +126,9 @@ pub fn fit_track(
     agreement: &AgreementConfig,
     config: &ContactConfig,
 ) -> Result<ContactFit, ContactRejection> {
-    let plane = reconstruction.ground_plane.ok_or(ContactRejection::NoGroundPlane)?;
+    let plane = reconstruction
+        .ground_plane
+        .ok_or(ContactRejection::NoGroundPlane)?;
     if plane.normal.y.abs() < 0.5 {
         return Err(ContactRejection::NoGroundPlane);
     }
@@ -207,9 +209,10 @@ pub fn fit_track(
             .iter()
             .enumerate()
             .map(|(i, o)| {
+                // Observations are in registered frames (filtered above).
                 let pose = reconstruction
                     .camera_from_world(o.frame)
-                    .expect("observations are in registered frames");
+                    .unwrap_or_else(crate::pose::CameraFromWorld::identity);
                 let iso = pose.isometry();
                 let b = o.bbox;
                 let border = [b.x1 <= m, b.y1 <= m, b.x2 >= width - m, b.y2 >= height - m];
@@ -258,7 +261,10 @@ pub fn fit_track(
     problem.road_yaw_sigma = config.road_yaw_sigma;
     problem.points = points.iter().map(|p| (p.x, p.z)).collect();
     problem.point_sigma = config.point_sigma_m;
-    let centre = Point2::new(median(usable.iter().map(|p| p.x)), median(usable.iter().map(|p| p.y)));
+    let centre = Point2::new(
+        median(usable.iter().map(|p| p.x)),
+        median(usable.iter().map(|p| p.y)),
+    );
     let mut best: Option<(Vec<f64>, f64)> = None;
     for k in 0..4 {
         let yaw = k as f64 * std::f64::consts::FRAC_PI_4;
@@ -268,7 +274,9 @@ pub fn fit_track(
             best = Some((v, cost));
         }
     }
-    let (static_v, _) = best.expect("four starts were solved");
+    let Some((static_v, _)) = best else {
+        return Err(ContactRejection::TooFewBoxes);
+    };
     let static_box = problem.box_of(&static_v, 0);
     let static_boxes: Vec<(usize, Box3d)> = observations.iter().map(|o| (o.frame, static_box)).collect();
     let static_agreement = per_frame_agreement(reconstruction, &problem, &static_boxes, agreement);
@@ -313,7 +321,9 @@ pub fn fit_track(
             best = Some((v, cost));
         }
     }
-    let (mut v, _) = best.expect("two starts were solved");
+    let Some((mut v, _)) = best else {
+        return Err(ContactRejection::TooFewBoxes);
+    };
     let s = observations.len();
     let first = Point2::new(v[0], v[1]);
     let last = Point2::new(v[3 * (s - 1)], v[3 * (s - 1) + 1]);
@@ -396,22 +406,15 @@ fn contact_guess(
     margin: f64,
 ) -> Option<Point2<f64>> {
     let b = o.bbox;
-    if o.hidden_edges[3]
-        || o.occluded
-        || b.y2 >= height - margin
-        || b.x1 <= margin
-        || b.x2 >= width - margin
+    if o.hidden_edges[3] || o.occluded || b.y2 >= height - margin || b.x1 <= margin || b.x2 >= width - margin
     {
         return None;
     }
     let plane = reconstruction.ground_plane?;
     let world_from_camera = reconstruction.camera_from_world(o.frame)?.inverse();
     let centre = world_from_camera.transform_point(&Point3::origin());
-    let ray = world_from_camera.transform_vector(
-        &reconstruction
-            .camera
-            .ray(&Point2::new(0.5 * (b.x1 + b.x2), b.y2)),
-    );
+    let ray = world_from_camera
+        .transform_vector(&reconstruction.camera.ray(&Point2::new(0.5 * (b.x1 + b.x2), b.y2)));
     let denom = plane.normal.dot(&ray);
     if denom.abs() < 1e-9 {
         return None;
@@ -434,7 +437,11 @@ fn median(values: impl Iterator<Item = f64>) -> f64 {
         return 0.0;
     }
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// Missing guesses filled from the nearest present ones (linear between two, constant at the ends).
@@ -468,7 +475,10 @@ fn smoothed(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     (0..points.len())
         .map(|i| {
             let window = &points[i.saturating_sub(2)..(i + 3).min(points.len())];
-            Point2::new(median(window.iter().map(|p| p.x)), median(window.iter().map(|p| p.y)))
+            Point2::new(
+                median(window.iter().map(|p| p.x)),
+                median(window.iter().map(|p| p.y)),
+            )
         })
         .collect()
 }
@@ -520,9 +530,17 @@ fn per_frame_agreement(
             problem.projection(o, box3d).map_or(0.0, |p| {
                 let b = o.bbox;
                 let covered = Box2d::new(
-                    if o.bound_only[0] && p.x1 <= b.x1 { b.x1 } else { p.x1 },
+                    if o.bound_only[0] && p.x1 <= b.x1 {
+                        b.x1
+                    } else {
+                        p.x1
+                    },
                     p.y1,
-                    if o.bound_only[2] && p.x2 >= b.x2 { b.x2 } else { p.x2 },
+                    if o.bound_only[2] && p.x2 >= b.x2 {
+                        b.x2
+                    } else {
+                        p.x2
+                    },
                     p.y2,
                 );
                 covered.iou_with_tolerance(&b, config.edge_tolerance_px)

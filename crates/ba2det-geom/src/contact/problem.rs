@@ -185,7 +185,9 @@ impl Problem<'_> {
         match block {
             Block::Edges(i) => self.edge_errors(v, &self.observations[i]).to_vec(),
             Block::Step(s) => {
-                let m = self.motion.expect("step blocks exist only with a motion prior");
+                let Some(m) = self.motion else {
+                    return vec![0.0, 0.0];
+                };
                 let dt = (self.times[s + 1] - self.times[s]).max(1e-3);
                 let (dx, dz) = (v[3 * (s + 1)] - v[3 * s], v[3 * (s + 1) + 1] - v[3 * s + 1]);
                 let yaw = v[3 * s + 2];
@@ -195,7 +197,9 @@ impl Problem<'_> {
                 vec![lateral / m.lateral, rate / m.yaw_rate]
             }
             Block::Accel(s) => {
-                let m = self.motion.expect("acceleration blocks exist only with a motion prior");
+                let Some(m) = self.motion else {
+                    return vec![0.0, 0.0, 0.0];
+                };
                 let (t0, t1, t2) = (self.times[s - 1], self.times[s], self.times[s + 1]);
                 let (dt0, dt1) = ((t1 - t0).max(1e-3), (t2 - t1).max(1e-3));
                 let mid = 0.5 * (dt0 + dt1);
@@ -213,7 +217,9 @@ impl Problem<'_> {
                     .collect()
             }
             Block::RoadYaw => {
-                let road = self.road_yaw.expect("the road-yaw block exists only with a road yaw");
+                let Some(road) = self.road_yaw else {
+                    return vec![0.0];
+                };
                 vec![(v[2] - road).sin() / self.road_yaw_sigma]
             }
             Block::Points => {
@@ -288,7 +294,11 @@ impl Problem<'_> {
                 let mut jac = vec![vec![0.0; params.len()]; r0.len()];
                 let mut probe = v.clone();
                 for (c, &p) in params.iter().enumerate() {
-                    let step = if p % 3 == 2 || p >= self.size_index() { 1e-5 } else { 1e-4 };
+                    let step = if p % 3 == 2 || p >= self.size_index() {
+                        1e-5
+                    } else {
+                        1e-4
+                    };
                     probe[p] = v[p] + step;
                     let plus = self.residuals(b, &probe);
                     probe[p] = v[p] - step;

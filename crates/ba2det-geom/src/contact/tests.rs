@@ -72,23 +72,35 @@ fn on_road(x: f64, z: f64, dims: Dimensions, yaw: f64) -> Box3d {
 #[test]
 fn a_parked_car_is_placed_from_its_2d_boxes_and_the_road_alone() {
     let r = drive(30, 1.0);
-    for (x, z, yaw, dims) in [
-        (3.5, 22.0, 0.3, Dimensions::new(1.45, 1.65, 4.2)),
-        (-4.0, 35.0, 1.4, Dimensions::new(1.6, 1.55, 3.6)),
-        (6.0, 45.0, -0.6, Dimensions::new(1.5, 1.7, 4.0)),
+    // Along the road (the camera drives along +z: yaw ≈ ±π/2) with the default pull towards the road direction,
+    // and across it without the pull.
+    let along = ContactConfig::default();
+    let free = ContactConfig {
+        road_yaw_sigma: 0.0,
+        ..ContactConfig::default()
+    };
+    for (x, z, yaw, dims, config) in [
+        (3.5, 22.0, 1.65, Dimensions::new(1.45, 1.65, 4.2), &along),
+        (-4.0, 35.0, -1.45, Dimensions::new(1.6, 1.55, 3.6), &along),
+        (6.0, 45.0, 1.5, Dimensions::new(1.5, 1.7, 4.0), &along),
+        (3.5, 22.0, 0.3, Dimensions::new(1.45, 1.65, 4.2), &free),
+        (-4.0, 35.0, 1.0, Dimensions::new(1.6, 1.55, 3.6), &free),
     ] {
         let truth = on_road(x, z, dims, yaw);
         let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
         let obs = observations(&r, &boxes);
         assert!(obs.len() >= 5, "{} boxes", obs.len());
-        let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &ContactConfig::default())
+        let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), config)
             .unwrap_or_else(|e| panic!("car at ({x}, {z}): {e:?}"));
         assert_eq!(fit.motion, ContactMotion::Static);
         assert!(fit.yaw_modulo_pi);
         let b = fit.boxes_in_world[0].1;
         let iou = bev_iou(&b, &truth);
         let centre = (b.center() - truth.center()).norm();
-        assert!(iou > 0.7, "car at ({x}, {z}): BEV IoU {iou:.3}, centre off by {centre:.2} m, {b:?}");
+        assert!(
+            iou > 0.7,
+            "car at ({x}, {z}, yaw {yaw}): BEV IoU {iou:.3}, centre off by {centre:.2} m, {b:?}"
+        );
         assert!(angle_distance_mod_pi(b.yaw, yaw) < 0.1, "yaw {} vs {yaw}", b.yaw);
         assert!(fit.agreement > 0.9, "agreement {}", fit.agreement);
     }
@@ -108,19 +120,35 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
         })
         .collect();
     let obs = observations(&r, &truth);
-    let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &ContactConfig::default())
-        .unwrap_or_else(|e| panic!("{e:?}"));
+    let fit = fit_track(
+        &r,
+        &obs,
+        &[],
+        &car_prior(),
+        &AgreementConfig::default(),
+        &ContactConfig::default(),
+    )
+    .unwrap_or_else(|e| panic!("{e:?}"));
     assert_eq!(fit.motion, ContactMotion::Moving);
     assert!(!fit.yaw_modulo_pi, "travelled {:.1} m", fit.travel_m);
     let mut ious = Vec::new();
     for (f, b) in &fit.boxes_in_world {
         let t = truth[*f].1;
         ious.push(bev_iou(b, &t));
-        assert!(angle_distance(b.yaw, t.yaw) < 0.15, "frame {f}: yaw {} vs {}", b.yaw, t.yaw);
+        assert!(
+            angle_distance(b.yaw, t.yaw) < 0.15,
+            "frame {f}: yaw {} vs {}",
+            b.yaw,
+            t.yaw
+        );
     }
     ious.sort_by(f64::total_cmp);
     let median = ious[ious.len() / 2];
-    assert!(median > 0.6, "median BEV IoU {median:.3} over {} frames", ious.len());
+    assert!(
+        median > 0.6,
+        "median BEV IoU {median:.3} over {} frames",
+        ious.len()
+    );
 }
 
 #[test]
@@ -150,11 +178,25 @@ fn a_track_that_fits_neither_model_is_rejected_and_a_video_without_road_gives_no
     let mut no_road = r.clone();
     no_road.ground_plane = None;
     assert_eq!(
-        fit_track(&no_road, &obs, &[], &car_prior(), &AgreementConfig::default(), &config),
+        fit_track(
+            &no_road,
+            &obs,
+            &[],
+            &car_prior(),
+            &AgreementConfig::default(),
+            &config
+        ),
         Err(ContactRejection::NoGroundPlane)
     );
     assert_eq!(
-        fit_track(&r, &obs[..2], &[], &car_prior(), &AgreementConfig::default(), &config),
+        fit_track(
+            &r,
+            &obs[..2],
+            &[],
+            &car_prior(),
+            &AgreementConfig::default(),
+            &config
+        ),
         Err(ContactRejection::TooFewBoxes)
     );
 }

@@ -17,9 +17,8 @@ pub mod run;
 pub use config::{IncompletePolicy, PseudoConfig};
 pub use picture::draw_bev;
 pub use run::{
-    ContactVerdict, FrameLabels, ObjectProvenance, Provenance, PseudoLabels, PseudoOutputs, SequenceProvenance,
-    frame_labels,
-    pseudo_label, pseudo_label_sequence, write_pseudo_labels,
+    ContactVerdict, FrameLabels, ObjectProvenance, Provenance, PseudoLabels, PseudoOutputs,
+    SequenceProvenance, frame_labels, pseudo_label, pseudo_label_sequence, write_pseudo_labels,
 };
 
 #[cfg(test)]

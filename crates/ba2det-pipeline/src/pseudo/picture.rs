@@ -130,7 +130,14 @@ pub fn draw_bev(
     canvas.draw_polyline(&centres, viz::MAGENTA, 2);
     let mut image = canvas.into_image();
     let counts = result.provenance.counts;
-    let count = |p: Provenance| result.provenance.objects.iter().filter(|o| o.provenance == p).count();
+    let count = |p: Provenance| {
+        result
+            .provenance
+            .objects
+            .iter()
+            .filter(|o| o.provenance == p)
+            .count()
+    };
     let legend = format!(
         "{}: complete {} (white)  incomplete {} (grey)  2D-only {}  moving {}  rejected {}  | G_θ {} (cyan)  \
          contact {} (yellow)  tracked {} (orange)  | GT green",

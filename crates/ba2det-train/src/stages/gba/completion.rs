@@ -159,13 +159,18 @@ pub(super) fn choose_box(
 /// `learned` (indexed like the clustering's objects) with the static ground-contact candidates of `sequence` in
 /// place: a candidate fills an object nothing else completed, and replaces a completion that agrees less well
 /// with the 2D boxes. Complete box fits keep their box (they are never in `learned`).
-pub fn with_contacts(sequence: &LabelledSequence, mut learned: Vec<Option<LearnedBox>>) -> Vec<Option<LearnedBox>> {
+pub fn with_contacts(
+    sequence: &LabelledSequence,
+    mut learned: Vec<Option<LearnedBox>>,
+) -> Vec<Option<LearnedBox>> {
     let records = &sequence.result.provenance.objects;
     for (i, contact) in sequence.result.contacts.iter().enumerate() {
         let (Some(c), Some(record)) = (contact, records.get(i)) else {
             continue;
         };
-        if c.motion != ba2det_geom::contact::ContactMotion::Static || record.provenance == Provenance::Complete {
+        if c.motion != ba2det_geom::contact::ContactMotion::Static
+            || record.provenance == Provenance::Complete
+        {
             continue;
         }
         let Some(&(_, box_in_world)) = c.boxes_in_world.first() else {

@@ -32,7 +32,9 @@ pub(crate) fn reconstruction_inputs(input: &SequenceInput, sfm: &SfmConfig) -> R
     fingerprint
         .bytes(env!("CARGO_PKG_VERSION").as_bytes())
         .json(sfm)?
-        .json(&input.camera)?;
+        .json(&input.camera)?
+        // The 2D boxes mask the tracks and give each point its box: changed boxes are another reconstruction.
+        .json(&input.boxes)?;
     let poses: Option<Vec<Vec<f64>>> = input.poses.as_ref().map(|poses| {
         poses
             .iter()

@@ -278,11 +278,8 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
     let lines: Vec<&str> = text.lines().collect();
     std::fs::write(&labels, lines[..lines.len() - 1].join("\n") + "\n").unwrap();
     let changed = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(
-        changed.cached_reconstructions,
-        vec!["0000".to_string()],
-        "{changed}"
-    );
+    // The 2D boxes are part of the reconstruction's fingerprint (they mask its tracks): it is recomputed.
+    assert!(changed.cached_reconstructions.is_empty(), "{changed}");
     assert_eq!(changed.learner, LearnerStatus::Trained, "{changed}");
     let last = run_gba(&run, &data, &config, &device, &options).unwrap();
     assert_eq!(last.learner, LearnerStatus::Cached, "{last}");
