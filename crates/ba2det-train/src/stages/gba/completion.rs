@@ -157,10 +157,8 @@ pub(super) fn choose_box(
 }
 
 /// `learned` (indexed like the clustering's objects) with the static ground-contact candidates of `sequence` in
-/// place: a candidate fills an object nothing else completed. A G_θ completion that passed its gates stays and
-/// keeps its provenance (on rendered seed 501 its boxes were 98 % right, and the candidates agreeing better that
-/// replaced them before gave the same recall and precision); complete box fits keep their box (they are never
-/// in `learned`).
+/// place: a candidate fills an object nothing else completed, and replaces a completion that agrees less well
+/// with the 2D boxes. Complete box fits keep their box (they are never in `learned`).
 pub fn with_contacts(
     sequence: &LabelledSequence,
     mut learned: Vec<Option<LearnedBox>>,
@@ -184,8 +182,10 @@ pub fn with_contacts(
             agreement: Some(c.agreement),
             source: CompletionSource::Contact,
         };
-        if let Some(slot @ None) = learned.get_mut(i) {
-            *slot = Some(candidate);
+        match learned.get_mut(i) {
+            Some(slot @ None) => *slot = Some(candidate),
+            Some(Some(l)) if l.agreement.is_none_or(|a| a < c.agreement) => *l = candidate,
+            _ => {}
         }
     }
     learned
