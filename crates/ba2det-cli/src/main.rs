@@ -74,15 +74,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            // The causes joined by `: `, leaving out one that its outer error already quotes.
-            let mut parts: Vec<String> = Vec::new();
-            for cause in e.chain() {
-                let text = cause.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
-                if !parts.last().is_some_and(|outer| outer.contains(&text)) {
-                    parts.push(text);
-                }
-            }
-            eprintln!("error: {}", parts.join(": "));
+            eprintln!("error: {}", ba2det_train::error_line(&e));
             ExitCode::FAILURE
         }
     }

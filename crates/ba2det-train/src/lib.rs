@@ -35,6 +35,19 @@ pub fn default_device() -> burn::prelude::Device {
     burn::prelude::Device::default()
 }
 
+/// The one line both binaries print for a failed command: the error's causes joined by `: `, whitespace
+/// collapsed, leaving out a cause that its outer error already quotes.
+pub fn error_line(error: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in error.chain() {
+        let text = cause.to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+        if !parts.last().is_some_and(|outer| outer.contains(&text)) {
+            parts.push(text);
+        }
+    }
+    parts.join(": ")
+}
+
 pub use config::{AugmentConfig, DataConfig, OptimizerConfig, Stage, TrainingConfig, ValidationConfig};
 pub use dataset::{DetectionDataset, DetectionItem};
 pub use error::TrainError;
