@@ -190,9 +190,8 @@ pub fn run_gba(
         let learned = with_contacts(sequence, learned);
         summary.completion.0 += asked;
         summary.completion.1 += learned.iter().flatten().count();
-        let counts = write_final_set(&layout, sequence, &learned, write_incomplete)?;
+        let (counts, result) = write_final_set(&layout, sequence, &learned, write_incomplete)?;
         summary.final_counts += counts;
-        let (result, _, _) = output::with_learned_boxes(sequence, &learned, write_incomplete);
         if let Some(f) = funnel::sequence_funnel(sequence, &result, meta.as_ref()) {
             funnel.total += &f;
             funnel.sequences.insert(sequence.name.clone(), f);

@@ -348,6 +348,7 @@ pub fn with_learned_boxes(
 
 /// Writes the final label set of one pseudo-labelled sequence into `RUN/pseudo`: box-fit labels with the
 /// confident G_θ boxes of `learned` (indexed like the clustering's objects) in place.
+/// Returns the objects by final provenance and the label set written.
 ///
 /// # Errors
 /// [`TrainError::Dataset`] / [`TrainError::Pipeline`] naming the file that could not be written.
@@ -356,7 +357,7 @@ pub fn write_final_set(
     sequence: &LabelledSequence,
     learned: &[Option<LearnedBox>],
     write_incomplete: bool,
-) -> Result<ProvenanceCounts, TrainError> {
+) -> Result<(ProvenanceCounts, PseudoLabels), TrainError> {
     let (result, records, modulo_pi) = with_learned_boxes(sequence, learned, write_incomplete);
     let dir = layout.gba_labels();
     write_pseudo_labels(&dir, &sequence.reconstruction, &result, Some(&sequence.frames))?;
@@ -365,12 +366,12 @@ pub fn write_final_set(
     write_json_atomic(
         &provenance_path(&dir, &sequence.name),
         &GbaSequenceProvenance {
-            records: result.provenance,
+            records: result.provenance.clone(),
             provenance_counts: counts,
             learned: records,
         },
     )?;
-    Ok(counts)
+    Ok((counts, result))
 }
 
 /// Label lines with 3D fields in `RUN/pseudo-boxfit` and `RUN/pseudo` over `sequences`.
