@@ -122,7 +122,7 @@ impl RefineConfig {
 }
 
 /// The first `(what, value, in range)` check that fails (or has a non-finite value), as an error.
-pub(super) fn first_invalid(checks: &[(&'static str, f64, bool)]) -> Result<(), crate::GeometryError> {
+pub(crate) fn first_invalid(checks: &[(&'static str, f64, bool)]) -> Result<(), crate::GeometryError> {
     match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
         Some((what, v, _)) => Err(crate::GeometryError::Invalid {
             what,

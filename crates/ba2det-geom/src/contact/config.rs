@@ -196,12 +196,6 @@ impl ContactConfig {
                 positive(self.max_distance_m),
             ),
         ];
-        match checks.iter().find(|(_, v, ok)| !(v.is_finite() && *ok)) {
-            Some((what, v, _)) => Err(GeometryError::Invalid {
-                what,
-                value: format!("{v}"),
-            }),
-            None => Ok(()),
-        }
+        crate::boxfit::agreement::first_invalid(&checks)
     }
 }
