@@ -115,6 +115,22 @@ impl Box2d {
         (b.x2 > b.x1 && b.y2 > b.y1).then_some(b)
     }
 
+    /// Which edges (left, top, right, bottom) lie within `margin` pixels of the border of a `width` × `height`
+    /// image: there the object may be cut off, so the edge only bounds it.
+    pub fn edges_at_border(&self, width: f64, height: f64, margin: f64) -> [bool; 4] {
+        [
+            self.x1 <= margin,
+            self.y1 <= margin,
+            self.x2 >= width - margin,
+            self.y2 >= height - margin,
+        ]
+    }
+
+    /// Whether any edge lies within `margin` pixels of the image border ([`Self::edges_at_border`]).
+    pub fn touches_border(&self, width: f64, height: f64, margin: f64) -> bool {
+        self.edges_at_border(width, height, margin).contains(&true)
+    }
+
     /// The box mirrored in an image `width` pixels wide (`u' = width − 1 − u`).
     pub fn flipped_horizontally(&self, width: u32) -> Self {
         let w = width as f64 - 1.0;
@@ -149,6 +165,21 @@ mod tests {
         let b = Box2d::new(1.0, 0.0, 3.0, 1.0);
         assert_relative_eq!(a.iou(&b), 1.0 / 3.0, epsilon = 1e-12);
         assert_eq!(a.iou(&Box2d::new(5.0, 5.0, 6.0, 6.0)), 0.0);
+    }
+
+    #[test]
+    fn edges_within_the_margin_of_the_image_border_are_flagged_one_by_one() {
+        let (w, h, m) = (100.0, 50.0, 3.0);
+        assert!(!Box2d::new(10.0, 10.0, 90.0, 40.0).touches_border(w, h, m));
+        assert_eq!(
+            Box2d::new(2.0, 10.0, 90.0, 48.0).edges_at_border(w, h, m),
+            [true, false, false, true]
+        );
+        assert_eq!(
+            Box2d::new(10.0, 3.0, 97.0, 40.0).edges_at_border(w, h, m),
+            [false, true, true, false]
+        );
+        assert!(Box2d::new(10.0, 10.0, 97.5, 40.0).touches_border(w, h, m));
     }
 
     proptest! {

@@ -153,6 +153,52 @@ impl Box3d {
             && local.y >= -height - margin
     }
 
+    /// The points that bound a vehicle's silhouette, camera frame: the 4 top corners, the 4 bottom corners raised
+    /// by `clearance_m` (the body ends above the road), and the 4 tyre contacts on the road, set in from the
+    /// front and the back by `wheel_inset` × the length, on the sides. Seen end-on, the lowest point of a car in
+    /// the image is where its front or rear tyres touch the road, not the corner of its box; a 2D box's bottom
+    /// edge is there. `(0, 0)` gives the 8 corners of the box (the wheel points coincide with the bottom ones).
+    pub fn outline_points(&self, clearance_m: f64, wheel_inset: f64) -> [Point3<f64>; 12] {
+        let Dimensions {
+            height: h,
+            width: w,
+            length: l,
+        } = self.dimensions;
+        let clearance = clearance_m.clamp(0.0, 0.5 * h);
+        let wheel = 0.5 * l - wheel_inset.clamp(0.0, 0.5) * l;
+        let r = rotation_about_y(self.yaw);
+        let local = |x: f64, y: f64, z: f64| self.bottom_center + r * Vector3::new(x, y, z);
+        let ends = [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)];
+        std::array::from_fn(|i| {
+            let (sx, sz) = ends[i % 4];
+            match i / 4 {
+                0 => local(sx * wheel, 0.0, 0.5 * sz * w),
+                1 => local(0.5 * sx * l, -clearance, 0.5 * sz * w),
+                _ => local(0.5 * sx * l, -h, 0.5 * sz * w),
+            }
+        })
+    }
+
+    /// [`Self::project_to_image`] of the vehicle outline ([`Self::outline_points`]); the plain box when the
+    /// outline is `(0, 0)` or reaches behind the near plane (a camera that close sees a truncated object).
+    pub fn project_outline_to_image(
+        &self,
+        camera: &PinholeCamera,
+        clearance_m: f64,
+        wheel_inset: f64,
+    ) -> Option<Box2d> {
+        if clearance_m <= 0.0 && wheel_inset <= 0.0 {
+            return self.project_to_image(camera);
+        }
+        let near = crate::camera::MIN_PROJECTION_DEPTH * 10.0 - camera.offset.z;
+        let points = self.outline_points(clearance_m, wheel_inset);
+        if points.iter().any(|p| p.z < near) {
+            return self.project_to_image(camera);
+        }
+        let pixels: Option<Vec<Point2<f64>>> = points.iter().map(|p| camera.project(p)).collect();
+        Box2d::enclosing(pixels?.iter())?.clipped(camera.width, camera.height)
+    }
+
     /// Projects the box into an image: the 2D box around the projected corners, clipped to the image.
     ///
     /// Corners behind the camera are handled by clipping the box's edges at the near plane, so boxes that the
@@ -227,6 +273,44 @@ mod tests {
     use approx::assert_relative_eq;
     use nalgebra::Matrix3x4;
     use proptest::prelude::*;
+
+    #[test]
+    fn the_vehicle_outline_is_the_box_at_zero_and_ends_at_the_tyres_otherwise() {
+        let b = car();
+        let box_points = b.corners();
+        let plain = b.outline_points(0.0, 0.0);
+        for p in plain {
+            assert!(
+                box_points.iter().any(|c| (c - p).norm() < 1e-12),
+                "{p:?} is no corner"
+            );
+        }
+        let outline = b.outline_points(0.17, 0.19);
+        let local = |p: &Point3<f64>| rotation_about_y(b.yaw).inverse() * (p - b.bottom_center);
+        let (h, l) = (b.dimensions.height, b.dimensions.length);
+        // Tyre contacts on the road, set in; raised body corners at the ends; the top as the box's.
+        for p in &outline[..4] {
+            let q = local(p);
+            assert_relative_eq!(q.y, 0.0, epsilon = 1e-12);
+            assert_relative_eq!(q.x.abs(), 0.5 * l - 0.19 * l, epsilon = 1e-12);
+        }
+        for p in &outline[4..8] {
+            let q = local(p);
+            assert_relative_eq!(q.y, -0.17, epsilon = 1e-12);
+            assert_relative_eq!(q.x.abs(), 0.5 * l, epsilon = 1e-12);
+        }
+        for p in &outline[8..] {
+            assert_relative_eq!(local(p).y, -h, epsilon = 1e-12);
+        }
+        // Seen end-on (this car stands along the optical axis), the outline's 2D box ends higher than the box's
+        // and keeps its top and sides.
+        let camera = PinholeCamera::kitti();
+        let a = b.project_to_image(&camera).unwrap();
+        let o = b.project_outline_to_image(&camera, 0.17, 0.19).unwrap();
+        assert!(o.y2 < a.y2 - 0.3, "outline bottom {} vs box {}", o.y2, a.y2);
+        assert_relative_eq!(o.y1, a.y1, epsilon = 1e-9);
+        assert_eq!(b.project_outline_to_image(&camera, 0.0, 0.0), Some(a));
+    }
 
     fn car() -> Box3d {
         Box3d::new(

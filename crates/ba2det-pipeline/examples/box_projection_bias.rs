@@ -4,8 +4,12 @@
 //! takes no output folder.
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example box_projection_bias -- DATA_ROOT [DATA_ROOT…]
+//! cargo run --release -p ba2det-pipeline --example box_projection_bias -- [--outline C,I] DATA_ROOT [DATA_ROOT…]
 //! ```
+//! `--outline` projects the vehicle outline (`AgreementConfig::outline`: body clearance in metres, tyre inset as
+//! a fraction of the length) instead of the box. Besides the size ratios it prints each edge's median offset
+//! (annotated − projected, as a fraction of the projected size): a bottom edge above the projection's is what
+//! the outline models.
 //! `DATA_ROOT` is a KITTI tracking folder with 3D labels (e.g. `/tmp/ba2det-pseudo-synth/201/data` written by the
 //! `pseudo_synth` example, or `../shared/data/kitti-tracking-labels`: real KITTI, CC BY-NC-SA 3.0). Sequences
 //! without images are taken at KITTI's 1242×375.
@@ -21,6 +25,9 @@ use clap::Parser;
 struct Args {
     /// KITTI tracking folders with 3D labels (`label_02/`, `calib/`, optionally `image_02/`).
     data_roots: Vec<PathBuf>,
+    /// Projects the vehicle outline `CLEARANCE_M,WHEEL_INSET` instead of the box.
+    #[arg(long, value_delimiter = ',')]
+    outline: Option<Vec<f64>>,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -29,9 +36,16 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    for root in Args::parse().data_roots {
+    let args = Args::parse();
+    let outline = match args.outline.as_deref() {
+        None => [0.0, 0.0],
+        Some(&[c, i]) => [c, i],
+        Some(o) => return Err(format!("--outline takes CLEARANCE_M,WHEEL_INSET, not {o:?}").into()),
+    };
+    for root in args.data_roots {
         let dataset = TrackingDataset::open(&root);
         let (mut w, mut h, mut iou) = (Vec::new(), Vec::new(), Vec::new());
+        let mut edges: [Vec<f64>; 4] = Default::default();
         let names: Vec<String> = match &dataset {
             Ok(d) => d.sequence_names(),
             Err(_) => Vec::new(),
@@ -69,9 +83,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if b.bottom_center.z > 50.0 || b.bottom_center.z < 2.0 {
                     continue;
                 }
-                let Some(p) = b.project_to_image(&camera) else {
+                let Some(p) = b.project_outline_to_image(&camera, outline[0], outline[1]) else {
                     continue;
                 };
+                for (e, d) in edges.iter_mut().zip([
+                    (a.x1 - p.x1) / p.width(),
+                    (a.y1 - p.y1) / p.height(),
+                    (a.x2 - p.x2) / p.width(),
+                    (a.y2 - p.y2) / p.height(),
+                ]) {
+                    e.push(d);
+                }
                 w.push(a.width() / p.width());
                 h.push(a.height() / p.height());
                 iou.push(a.iou(&p));
@@ -84,6 +106,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             median(&mut w),
             median(&mut h),
             median(&mut iou)
+        );
+        let [l, t, r, b] = edges.map(|mut e| median(&mut e));
+        println!(
+            "  edge offsets (annotated − projected, fraction of the projection): left {l:+.3}, top {t:+.3}, right {r:+.3}, bottom {b:+.3}"
         );
     }
     Ok(())

@@ -86,10 +86,17 @@ struct Args {
     /// labelling after the reconstruction).
     #[arg(long)]
     reuse: bool,
-    /// Compares projections scaled by the renderer's silhouette ratio 0.966 × 0.936
-    /// (`AgreementConfig::silhouette_scale`; measured by ba2det-pipeline's `examples/box_projection_bias`).
+    /// Compares the renderer's vehicle outline (`AgreementConfig::outline` 0.17 m, 0.19) scaled by its silhouette
+    /// ratio 0.964 × 0.967 (`AgreementConfig::silhouette_scale`; measured by ba2det-pipeline's
+    /// `examples/box_projection_bias --outline 0.17,0.19`), as the synthetic configs do.
     #[arg(long)]
     silhouette: bool,
+    /// Overrides the silhouette ratio (`AgreementConfig::silhouette_scale`), `W,H`; applied after `--silhouette`.
+    #[arg(long, value_delimiter = ',')]
+    silhouette_scale: Option<Vec<f64>>,
+    /// Projects the vehicle outline (`AgreementConfig::outline`): `CLEARANCE_M,WHEEL_INSET`.
+    #[arg(long, value_delimiter = ',')]
+    outline: Option<Vec<f64>>,
     /// A run config (TOML, `Ba2detConfig`) to start from instead of the defaults; the other flags apply on top.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -191,7 +198,20 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         config.gba.select_by_agreement = false;
     }
     if args.silhouette {
-        config.pseudo.boxfit.agreement.silhouette_scale = [0.966, 0.936];
+        config.pseudo.boxfit.agreement.silhouette_scale = [0.964, 0.967];
+        config.pseudo.boxfit.agreement.outline = [0.17, 0.19];
+    }
+    if let Some(s) = &args.silhouette_scale {
+        if s.len() != 2 {
+            return Err(format!("--silhouette-scale takes W,H, not {s:?}").into());
+        }
+        config.pseudo.boxfit.agreement.silhouette_scale = [s[0], s[1]];
+    }
+    if let Some(o) = &args.outline {
+        if o.len() != 2 {
+            return Err(format!("--outline takes CLEARANCE_M,WHEEL_INSET, not {o:?}").into());
+        }
+        config.pseudo.boxfit.agreement.outline = [o[0], o[1]];
     }
     if args.no_contact {
         config.pseudo.contact.enabled = false;

@@ -34,6 +34,12 @@ pub struct AgreementConfig {
     /// good fit below the completeness gate. [`refine_to_boxes`] still searches on the plain IoU. 0: the plain
     /// IoU (projected synthetic boxes).
     pub edge_tolerance_px: f64,
+    /// The vehicle outline projected instead of the plain box ([`crate::Box3d::outline_points`]): the body's
+    /// clearance above the road, metres, and the tyres' inset from the box ends, fraction of the length. `[0, 0]`
+    /// (the default) projects the box. The synthetic renderer's cars: `[0.17, 0.19]`; real cars are similar
+    /// (0.15–0.2 m, overhangs 17–22 % of the length). With the outline, what is left of the silhouette ratio is
+    /// the rounding of the body, about the same in width and height.
+    pub outline: [f64; 2],
 }
 
 impl Default for AgreementConfig {
@@ -46,6 +52,7 @@ impl Default for AgreementConfig {
             trim_fraction: 0.25,
             silhouette_scale: [1.0, 1.0],
             edge_tolerance_px: 0.0,
+            outline: [0.0, 0.0],
         }
     }
 }
@@ -81,6 +88,16 @@ impl AgreementConfig {
                 "agreement edge_tolerance_px (in [0, 50])",
                 self.edge_tolerance_px,
                 (0.0..=50.0).contains(&self.edge_tolerance_px),
+            ),
+            (
+                "agreement outline clearance (in [0, 1] m)",
+                self.outline[0],
+                (0.0..=1.0).contains(&self.outline[0]),
+            ),
+            (
+                "agreement outline wheel inset (in [0, 0.5))",
+                self.outline[1],
+                (0.0..0.5).contains(&self.outline[1]),
             ),
         ];
         first_invalid(&checks)
@@ -228,6 +245,7 @@ struct ScoredFrames<'a> {
     frames: Vec<(CameraFromCamera, Box2d)>,
     silhouette_scale: [f64; 2],
     edge_tolerance_px: f64,
+    outline: [f64; 2],
 }
 
 impl<'a> ScoredFrames<'a> {
@@ -242,7 +260,7 @@ impl<'a> ScoredFrames<'a> {
         let m = border_margin_px;
         let frames = boxes
             .into_iter()
-            .filter(|(_, b)| b.x1 >= m && b.y1 >= m && b.x2 <= width - m && b.y2 <= height - m)
+            .filter(|(_, b)| !b.touches_border(width, height, m))
             .filter_map(|(frame, b)| Some((reconstruction.camera_from_world(frame)?.relabel(), b)))
             .collect();
         Self {
@@ -250,6 +268,7 @@ impl<'a> ScoredFrames<'a> {
             frames,
             silhouette_scale: config.silhouette_scale,
             edge_tolerance_px: config.edge_tolerance_px,
+            outline: config.outline,
         }
     }
 
@@ -263,7 +282,7 @@ impl<'a> ScoredFrames<'a> {
             .map(|(camera_from_world, annotated)| {
                 box_in_world
                     .transformed(camera_from_world)
-                    .project_to_image(camera)
+                    .project_outline_to_image(camera, self.outline[0], self.outline[1])
                     .map_or(0.0, |p| {
                         let c = p.center();
                         let (hw, hh) = (0.5 * sx * p.width(), 0.5 * sy * p.height());

@@ -47,6 +47,10 @@ pub struct ContactConfig {
     /// (parked and queued cars mostly stand along the road; the 2D boxes of a car seen from behind hardly tell
     /// its yaw); 0 switches it off.
     pub road_yaw_sigma: f64,
+    /// The same pull for an object none of whose boxes shows where it meets the road (every bottom edge hidden
+    /// by a nearer object, occluded or at the border: a car in a parked row). Its partial boxes and points leave
+    /// the yaw loose; standing along the road is then the likelier pose.
+    pub hidden_road_yaw_sigma: f64,
     /// A moving trajectory that travelled less than this is a static object the static model could not explain:
     /// no candidate, metres.
     pub min_moving_travel_m: f64,
@@ -86,6 +90,7 @@ impl Default for ContactConfig {
             yaw_accel_sigma: 1.0,
             lateral_sigma_mps: 0.3,
             road_yaw_sigma: 0.2,
+            hidden_road_yaw_sigma: 0.05,
             min_moving_travel_m: 1.0,
             min_heading_travel_m: 2.0,
             max_speed_mps: 40.0,
@@ -103,7 +108,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 19] = [
+        let checks: [(&'static str, f64, bool); 20] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -113,6 +118,11 @@ impl ContactConfig {
                 "contact road_yaw_sigma (≥ 0)",
                 self.road_yaw_sigma,
                 self.road_yaw_sigma >= 0.0,
+            ),
+            (
+                "contact hidden_road_yaw_sigma (≥ 0)",
+                self.hidden_road_yaw_sigma,
+                self.hidden_road_yaw_sigma >= 0.0,
             ),
             (
                 "contact min_moving_travel_m (≥ 0)",

@@ -73,6 +73,9 @@ pub struct ContactFit {
     pub static_agreement: Option<f64>,
     /// Distance between the first and the last position, metres.
     pub travel_m: f64,
+    /// Boxes whose bottom edge shows where the object meets the road: not hidden by a nearer object, not at the
+    /// image border, not marked occluded. They fix the distance; the others only bound it.
+    pub ground_contacts: usize,
 }
 
 impl ContactFit {
@@ -162,6 +165,7 @@ pub fn fit_track(
     // Unoccluded bottom edges first; a track seen only partly occluded (parked in a row) falls back on the
     // occluded ones, and then on hidden bottoms (they bound the distance from above).
     let mut guesses = guess_all(false, false);
+    let ground_contacts = guesses.iter().flatten().count();
     if guesses.iter().flatten().count() < config.min_boxes.max(1) {
         guesses = guess_all(true, false);
     }
@@ -171,13 +175,7 @@ pub fn fit_track(
     let clear = observations
         .iter()
         .filter(|o| {
-            let b = o.bbox;
-            !o.occluded
-                && !o.hidden_edges.iter().any(|&h| h)
-                && b.x1 > m
-                && b.y1 > m
-                && b.x2 < width - m
-                && b.y2 < height - m
+            !o.occluded && !o.hidden_edges.contains(&true) && !o.bbox.touches_border(width, height, m)
         })
         .count();
     if clear < config.min_clear_boxes && points.len() < config.min_points_for_occluded {
@@ -215,7 +213,7 @@ pub fn fit_track(
                     .unwrap_or_else(crate::pose::CameraFromWorld::identity);
                 let iso = pose.isometry();
                 let b = o.bbox;
-                let border = [b.x1 <= m, b.y1 <= m, b.x2 >= width - m, b.y2 >= height - m];
+                let border = b.edges_at_border(width, height, m);
                 Observation {
                     state: if states == 1 { 0 } else { i },
                     rotation: *iso.rotation.to_rotation_matrix().matrix(),
@@ -246,6 +244,7 @@ pub fn fit_track(
         log_min: log(prior.min),
         log_max: log(prior.max),
         silhouette: agreement.silhouette_scale,
+        outline: agreement.outline,
         huber: config.edge_huber_px,
         road_yaw: None,
         road_yaw_sigma: 1.0,
@@ -257,8 +256,13 @@ pub fn fit_track(
     // The static model: four yaw starts (the box is symmetric under π), a weak pull towards the direction the
     // camera drives in (parked and queued cars mostly stand along the road).
     let mut problem = base(1, None);
-    problem.road_yaw = road_yaw(reconstruction, &observations).filter(|_| config.road_yaw_sigma > 0.0);
-    problem.road_yaw_sigma = config.road_yaw_sigma;
+    let road_yaw_sigma = if ground_contacts == 0 {
+        config.hidden_road_yaw_sigma
+    } else {
+        config.road_yaw_sigma
+    };
+    problem.road_yaw = road_yaw(reconstruction, &observations).filter(|_| road_yaw_sigma > 0.0);
+    problem.road_yaw_sigma = road_yaw_sigma;
     problem.points = points.iter().map(|p| (p.x, p.z)).collect();
     problem.point_sigma = config.point_sigma_m;
     let centre = Point2::new(
@@ -288,6 +292,7 @@ pub fn fit_track(
             agreement: static_agreement.unwrap_or(0.0),
             static_agreement,
             travel_m: 0.0,
+            ground_contacts,
         });
     }
     if !config.moving || observations.len() < 3 {
@@ -372,6 +377,7 @@ pub fn fit_track(
             agreement: a,
             static_agreement,
             travel_m,
+            ground_contacts,
         }),
         _ => Err(ContactRejection::Disagrees {
             static_agreement,
@@ -406,8 +412,8 @@ fn contact_guess(
     margin: f64,
 ) -> Option<Point2<f64>> {
     let b = o.bbox;
-    if o.hidden_edges[3] || o.occluded || b.y2 >= height - margin || b.x1 <= margin || b.x2 >= width - margin
-    {
+    let border = b.edges_at_border(width, height, margin);
+    if o.hidden_edges[3] || o.occluded || border[0] || border[2] || border[3] {
         return None;
     }
     let plane = reconstruction.ground_plane?;
@@ -522,10 +528,7 @@ fn per_frame_agreement(
     let mut ious: Vec<f64> = boxes
         .iter()
         .zip(&problem.observations)
-        .filter(|(_, o)| {
-            let b = o.bbox;
-            b.x1 >= m && b.y1 >= m && b.x2 <= width - m && b.y2 <= height - m
-        })
+        .filter(|(_, o)| !o.bbox.touches_border(width, height, m))
         .map(|((_, box3d), o)| {
             problem.projection(o, box3d).map_or(0.0, |p| {
                 let b = o.bbox;

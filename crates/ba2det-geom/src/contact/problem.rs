@@ -56,6 +56,8 @@ pub(super) struct Problem<'a> {
     pub log_min: [f64; 3],
     pub log_max: [f64; 3],
     pub silhouette: [f64; 2],
+    /// Vehicle outline: clearance (m) and wheel inset (fraction of the length); `[0, 0]` the plain box.
+    pub outline: [f64; 2],
     pub huber: f64,
     /// Yaw of the road (the camera's direction of travel): the static model's yaw is pulled towards it modulo π.
     pub road_yaw: Option<f64>,
@@ -109,7 +111,7 @@ impl Problem<'_> {
     pub fn projection(&self, o: &Observation, b: &Box3d) -> Option<Box2d> {
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
-        for c in b.corners() {
+        for c in b.outline_points(self.outline[0], self.outline[1]) {
             let p = o.rotation * c.coords + o.translation;
             if p.z + self.camera.offset.z < 0.5 {
                 return None;

@@ -152,6 +152,62 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
 }
 
 #[test]
+fn an_oncoming_car_whose_2d_boxes_end_at_its_tyres_is_placed_right_with_the_vehicle_outline() {
+    let r = drive(40, 0.8);
+    let dims = Dimensions::new(1.5, 1.6, 3.9);
+    // Oncoming in the next lane at 1.2 m/frame, seen end-on: the lowest point of its silhouette is where the
+    // front tyres meet the road, 19 % of its length behind the front, and the body ends 0.17 m above the road.
+    let (clearance, inset) = (0.17, 0.19);
+    let truth: Vec<(usize, Box3d)> = (0..40)
+        .map(|f| {
+            (
+                f,
+                on_road(-3.2, 60.0 - 0.4 * f as f64, dims, std::f64::consts::FRAC_PI_2),
+            )
+        })
+        .collect();
+    let obs: Vec<ContactObservation> = truth
+        .iter()
+        .filter_map(|(f, b)| {
+            let pose = r.camera_from_world(*f)?.relabel();
+            let in_camera = b.transformed(&pose);
+            let bbox = in_camera.project_outline_to_image(&r.camera, clearance, inset)?;
+            (in_camera.center().z < 50.0).then_some(ContactObservation {
+                frame: *f,
+                bbox,
+                occluded: false,
+                hidden_edges: [false; 4],
+            })
+        })
+        .collect();
+    let depth_error = |agreement: &AgreementConfig| {
+        let fit = fit_track(&r, &obs, &[], &car_prior(), agreement, &ContactConfig::default())
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        assert_eq!(fit.motion, ContactMotion::Moving);
+        let mut errors: Vec<f64> = fit
+            .boxes_in_world
+            .iter()
+            .map(|(f, b)| b.center().z - truth[*f].1.center().z)
+            .collect();
+        errors.sort_by(f64::total_cmp);
+        errors[errors.len() / 2]
+    };
+    let with_outline = depth_error(&AgreementConfig {
+        outline: [clearance, inset],
+        ..AgreementConfig::default()
+    });
+    let as_box = depth_error(&AgreementConfig::default());
+    assert!(
+        with_outline.abs() < 0.25,
+        "median depth error {with_outline:+.2} m with the outline"
+    );
+    assert!(
+        as_box > with_outline.abs() + 0.3,
+        "the plain box should put it too far: {as_box:+.2} m (outline {with_outline:+.2} m)"
+    );
+}
+
+#[test]
 fn a_track_that_fits_neither_model_is_rejected_and_a_video_without_road_gives_none() {
     let r = drive(20, 1.0);
     let dims = Dimensions::new(1.5, 1.6, 3.9);

@@ -242,6 +242,10 @@ impl SfmConfig {
             ("sfm.stationary_max_flow_px (≥ 0)", self.stationary_max_flow_px),
             ("sfm.box_track_max_ratio (≥ 0)", self.box_track_max_ratio),
             ("sfm.window_outlier_factor (≥ 0)", self.window_outlier_factor),
+            (
+                "sfm.ground_fit.roll_sigma_deg (≥ 0)",
+                self.ground_fit.roll_sigma_deg,
+            ),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(what, format!("{v}"));
@@ -305,6 +309,15 @@ pub struct GroundFitConfig {
     pub corridor_max_angle_deg: f64,
     /// The road normal points up (−y in the camera frame) within this, degrees; a plane tilted more is no road.
     pub max_tilt_deg: f64,
+    /// Standard deviation of the road plane's roll (its tilt across the direction of travel) about the
+    /// cameras' level, degrees: the world plane is refitted with this prior
+    /// ([`crate::ground::refine_plane_with_roll_prior`]). A car-mounted camera sees the road only a few metres
+    /// across, where a few centimetres of point noise tilt a free fit by 1–2° and move a car 5 m to the side by
+    /// 10–20 cm in height, i.e. 5–10 % in ground-contact distance. 0: no prior (the RANSAC plane). Default 0.2°:
+    /// on rendered 3 × 80-frame videos (seeds 501, 502) 0.5° left planes rolled by up to 1°, and 0.2° raised
+    /// moving-car label recall from 0.65 / 0.61 to 0.82 / 0.77 (ba2det-train's `examples/gba_ablation`). A camera
+    /// mounted with a known roll needs a larger value.
+    pub roll_sigma_deg: f64,
 }
 
 impl Default for GroundFitConfig {
@@ -326,6 +339,7 @@ impl Default for GroundFitConfig {
             corridor_min_inliers: 20,
             corridor_max_angle_deg: 10.0,
             max_tilt_deg: 15.0,
+            roll_sigma_deg: 0.2,
         }
     }
 }

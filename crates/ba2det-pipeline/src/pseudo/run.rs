@@ -68,6 +68,9 @@ pub struct ContactVerdict {
     pub static_agreement: Option<f64>,
     /// Distance travelled, metres (moving model).
     pub travel_m: f64,
+    /// Boxes whose bottom edge fixes the distance ([`ContactFit::ground_contacts`]; 0 without a candidate).
+    #[serde(default)]
+    pub ground_contacts: usize,
     /// Why there is no candidate.
     pub rejection: Option<ContactRejection>,
 }
@@ -80,6 +83,7 @@ impl ContactVerdict {
                 agreement: Some(f.agreement),
                 static_agreement: f.static_agreement,
                 travel_m: f.travel_m,
+                ground_contacts: f.ground_contacts,
                 rejection: None,
             },
             Err(r) => Self {
@@ -90,6 +94,7 @@ impl ContactVerdict {
                     _ => None,
                 },
                 travel_m: 0.0,
+                ground_contacts: 0,
                 rejection: Some(*r),
             },
         }

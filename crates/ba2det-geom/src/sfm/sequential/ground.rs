@@ -2,9 +2,9 @@
 //! ([`crate::sfm::GroundFitConfig`]) gives the camera's height, which sets the scale in the estimate mode; then
 //! the road plane in the world frame marks the ground points.
 
-use nalgebra::{Point2, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Point2, Point3, Translation3, UnitQuaternion, Vector3};
 
-use crate::ground::{PlaneRansacConfig, fit_plane_ransac};
+use crate::ground::{PlaneRansacConfig, fit_plane_ransac, refine_plane_with_roll_prior};
 use crate::reconstruction::PointStatus;
 use crate::sfm::config::{GroundFitConfig, PoseMode};
 use crate::sfm::report::SfmStats;
@@ -146,9 +146,22 @@ impl Solver<'_> {
             .map(|p| Point3::from(p.inverse().translation()))
             .next()
             .unwrap_or_else(Point3::origin);
-        let Ok(fit) = fit_plane_ransac(&pts, &first_centre, &self.config.ground) else {
+        let Ok(mut fit) = fit_plane_ransac(&pts, &first_centre, &self.config.ground) else {
             return (None, scale_source);
         };
+        let roll_sigma = self.config.ground_fit.roll_sigma_deg.to_radians();
+        let lateral = self.poses.iter().flatten().fold(Vector3::zeros(), |a, p| {
+            a + p.rotation().matrix().row(0).transpose()
+        });
+        if roll_sigma > 0.0
+            && let Some(lateral) = lateral.try_normalize(1e-9)
+        {
+            let band = self.config.ground.inlier_distance;
+            fit.plane = refine_plane_with_roll_prior(&pts, fit.plane, &lateral, band, roll_sigma);
+            fit.inliers = (0..pts.len())
+                .filter(|&i| fit.plane.signed_distance(&pts[i]).abs() <= band)
+                .collect();
+        }
         for &i in &fit.inliers {
             self.points[road_points[i]].status = PointStatus::Ground;
         }
