@@ -88,6 +88,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("shard {shard}: sequences {names:?}");
     }
     let layout = RunLayout::new(&args.out);
+    // What a killed run left half-written (another shard's live temporary files are kept).
+    ba2det_data::io::remove_stale_temp_files(&layout.reconstruction_root())?;
     let config_file = layout.reconstruction_config_file();
     let resolved = toml::to_string_pretty(&config).context("serialising the resolved config")?;
     ba2det_data::io::write_atomic(&config_file, resolved.as_bytes())

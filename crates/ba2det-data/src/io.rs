@@ -1,6 +1,7 @@
 //! Atomic file output: write to a temporary file beside the target, then rename.
 //!
-//! A killed process leaves either the old file or the new one, never half of one.
+//! A killed process leaves either the old file or the new one, never half of one; what it does leave is its
+//! temporary file (`NAME.PID.tmp`), which the next run removes with [`remove_stale_temp_files`].
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -12,6 +13,67 @@ fn temp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().map(|n| n.to_os_string()).unwrap_or_default();
     name.push(format!(".{}.tmp", std::process::id()));
     path.with_file_name(name)
+}
+
+/// The process id in a temporary file's name (`NAME.PID.tmp`), or `None` for any other name.
+fn temp_file_pid(name: &str) -> Option<u32> {
+    let stem = name.strip_suffix(".tmp")?;
+    let (_, pid) = stem.rsplit_once('.')?;
+    pid.parse().ok()
+}
+
+/// Removes, under `dir` and its subfolders, the temporary files of [`write_atomic`] (`NAME.PID.tmp`) whose
+/// writer is no longer running: what a killed run leaves behind. Returns how many were removed.
+///
+/// A writer counts as running while `/proc/PID` exists, so that the temporary files of a live process writing
+/// into the same folder (another shard of a stage) are left alone; where there is no `/proc` (not Linux),
+/// nothing is removed. A missing `dir` has nothing to remove.
+///
+/// # Errors
+/// [`DatasetError::Io`] naming the folder that cannot be listed or the file that cannot be removed.
+pub fn remove_stale_temp_files(dir: &Path) -> Result<usize, DatasetError> {
+    let proc = Path::new("/proc");
+    if !proc.join("self").exists() {
+        return Ok(0);
+    }
+    let own = std::process::id();
+    let mut removed = 0;
+    let mut folders = vec![dir.to_path_buf()];
+    while let Some(folder) = folders.pop() {
+        let entries = match std::fs::read_dir(&folder) {
+            Ok(e) => e,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => return Err(DatasetError::io(&folder, e)),
+        };
+        for entry in entries {
+            let entry = entry.map_err(|e| DatasetError::io(&folder, e))?;
+            let path = entry.path();
+            let kind = entry.file_type().map_err(|e| DatasetError::io(&path, e))?;
+            if kind.is_dir() {
+                folders.push(path);
+                continue;
+            }
+            let stale = entry
+                .file_name()
+                .to_str()
+                .and_then(temp_file_pid)
+                .is_some_and(|pid| pid != own && !proc.join(pid.to_string()).exists());
+            if stale {
+                std::fs::remove_file(&path).map_err(|e| DatasetError::io(&path, e))?;
+                removed += 1;
+            }
+        }
+    }
+    Ok(removed)
+}
+
+/// Copies the file `from` to `to` atomically (through a temporary file beside `to` and a rename).
+///
+/// # Errors
+/// [`DatasetError::Io`] naming `from` when it cannot be read, `to` when it cannot be written.
+pub fn copy_atomic(from: &Path, to: &Path) -> Result<(), DatasetError> {
+    let bytes = std::fs::read(from).map_err(|e| DatasetError::io(from, e))?;
+    write_atomic(to, &bytes)
 }
 
 /// Writes `bytes` to `path` atomically, creating parent folders.
@@ -91,6 +153,29 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    #[test]
+    fn the_temporary_files_of_dead_writers_are_removed_and_those_of_live_ones_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let sub = dir.path().join("a/b");
+        std::fs::create_dir_all(&sub).unwrap();
+        // A pid past Linux's largest (2^22) is never running; our own pid is.
+        let dead = sub.join("x.png.4194305.tmp");
+        let live = sub.join(format!("y.json.{}.tmp", std::process::id()));
+        let other = sub.join("notes.tmp");
+        for p in [&dead, &live, &other] {
+            std::fs::write(p, b"half").unwrap();
+        }
+        let removed = remove_stale_temp_files(dir.path()).unwrap();
+        if Path::new("/proc/self").exists() {
+            assert_eq!(removed, 1);
+            assert!(!dead.exists());
+        }
+        assert!(live.exists() && other.exists());
+        assert_eq!(remove_stale_temp_files(&dir.path().join("missing")).unwrap(), 0);
+        assert_eq!(temp_file_pid("a.png.123.tmp"), Some(123));
+        assert_eq!(temp_file_pid("a.png.tmp"), None);
     }
 
     #[test]

@@ -23,6 +23,7 @@ use crate::{Box2d, PinholeCamera};
 
 /// Box size in metres, KITTI field order (height, width, length).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Dimensions {
     /// Extent along the box's y axis (vertical), metres.
     pub height: f64,

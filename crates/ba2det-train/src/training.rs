@@ -111,6 +111,10 @@ struct LatestCheckpoint {
     epochs_done: usize,
     step: usize,
     checkpoint: PathBuf,
+    /// The validations of the epochs done, so that a resumed run's summary lists them as an uninterrupted
+    /// run's does (absent from the files of earlier versions).
+    #[serde(default)]
+    validation: Vec<(usize, ValidationMetrics)>,
 }
 
 const TRAIN_LOG: &str = "train_log.csv";
@@ -215,34 +219,42 @@ pub fn train_detector(
     let train_device = device.clone().autodiff();
     let latest_path = run.join(CHECKPOINTS_DIR).join("latest.json");
     let mut optim = optimizer(&config.optimizer);
-    let (mut model, first_epoch, mut step, mut last_checkpoint) = if options.resume && latest_path.is_file() {
-        let latest: LatestCheckpoint = read_json(&latest_path)?;
-        let (model, saved) = ba2det_model::load_checkpoint(&latest.checkpoint, &train_device)?;
-        if saved != config.model {
-            return Err(TrainError::Config {
-                path: latest.checkpoint.join(ba2det_model::checkpoint::CONFIG_FILE),
-                reason: "the checkpoint's model config differs from the run's config".into(),
-            });
-        }
-        let model = with_stable_param_ids(model);
-        optim = optim.load_record(load_optimizer_state(&latest.checkpoint, &model)?);
-        tracing::info!(
-            "resuming after epoch {} (step {}) from {}",
-            latest.epochs_done,
-            latest.step,
-            latest.checkpoint.display()
-        );
-        (model, latest.epochs_done, latest.step, Some(latest.checkpoint))
-    } else {
-        // Seeded so that two runs of one config start from the same weights (the backend's RNG may be global).
-        train_device.seed(config.seed);
-        (
-            with_stable_param_ids(config.model.init(&train_device)),
-            0,
-            0,
-            None,
-        )
-    };
+    let (mut model, first_epoch, mut step, mut last_checkpoint, mut validation) =
+        if options.resume && latest_path.is_file() {
+            let latest: LatestCheckpoint = read_json(&latest_path)?;
+            let (model, saved) = ba2det_model::load_checkpoint(&latest.checkpoint, &train_device)?;
+            if saved != config.model {
+                return Err(TrainError::Config {
+                    path: latest.checkpoint.join(ba2det_model::checkpoint::CONFIG_FILE),
+                    reason: "the checkpoint's model config differs from the run's config".into(),
+                });
+            }
+            let model = with_stable_param_ids(model);
+            optim = optim.load_record(load_optimizer_state(&latest.checkpoint, &model)?);
+            tracing::info!(
+                "resuming after epoch {} (step {}) from {}",
+                latest.epochs_done,
+                latest.step,
+                latest.checkpoint.display()
+            );
+            (
+                model,
+                latest.epochs_done,
+                latest.step,
+                Some(latest.checkpoint),
+                latest.validation,
+            )
+        } else {
+            // Seeded so that two runs of one config start from the same weights (the backend's RNG may be global).
+            train_device.seed(config.seed);
+            (
+                with_stable_param_ids(config.model.init(&train_device)),
+                0,
+                0,
+                None,
+                Vec::new(),
+            )
+        };
 
     let batch_size = config.data.batch_size;
     let batches_per_epoch = train.items().len().div_ceil(batch_size);
@@ -271,7 +283,6 @@ pub fn train_detector(
     } else {
         (Vec::new(), Vec::new())
     };
-    let mut validation = Vec::new();
     let bar = ba2det_pipeline::progress::bar(options.progress, total_steps as u64, "", "steps", true);
     bar.set_position(step as u64);
     let steps_at_start = step;
@@ -378,6 +389,7 @@ pub fn train_detector(
                 epochs_done: epoch,
                 step,
                 checkpoint: checkpoint.clone(),
+                validation: validation.clone(),
             },
         )?;
         last_checkpoint = Some(checkpoint);

@@ -1,7 +1,10 @@
 //! Writing a generated dataset in the KITTI tracking layout.
 //!
 //! ```text
-//! DIR/synth.json                      the SynthConfig (seed included) that made the dataset
+//! DIR/synth.json                      the SynthConfig (seed included) that made the dataset, written last: it
+//!                                     marks a finished dataset
+//! DIR/synth.partial                   while the generator writes (removed at the end): marks the folder as its
+//!                                     own, so that a killed run is replaced by the next one
 //! DIR/image_02/SSSS/NNNNNN.png        frames
 //! DIR/label_02/SSSS.txt               KITTI tracking labels: 2D boxes of visible pixels + 3D boxes + track ids
 //! DIR/calib/SSSS.txt                  KITTI tracking calibration (P2 = K [I | 0])
@@ -19,7 +22,7 @@ use rayon::prelude::*;
 use ba2det_geom::PinholeCamera;
 
 use crate::DatasetError;
-use crate::io::{write_atomic, write_json_atomic};
+use crate::io::{remove_stale_temp_files, write_atomic, write_json_atomic};
 use crate::kitti::{SequenceMeta, TrackingCalib, TrackingDataset, calib, poses, tracking};
 
 use super::SynthError;
@@ -30,6 +33,10 @@ use super::frame::SequenceGenerator;
 const BATCH: usize = 8;
 /// Folders of the dataset that the generator owns and clears before writing.
 const OWNED_FOLDERS: [&str; 5] = ["image_02", "label_02", "calib", "poses", "meta"];
+/// The config of a finished dataset, written last.
+pub const SYNTH_CONFIG_FILE: &str = "synth.json";
+/// The marker of a dataset being written (see the module docs).
+const PARTIAL_MARKER: &str = "synth.partial";
 
 /// Progress of [`generate_dataset`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -132,20 +139,28 @@ fn encode_png(image: &image::RgbImage, path: &Path) -> Result<Vec<u8>, DatasetEr
     Ok(bytes)
 }
 
-/// Prepares `root`: creates it, or — if it already holds a synthetic dataset (`synth.json`) — removes the
-/// folders this generator writes, so no frame of an earlier, longer run survives.
+/// Prepares `root`: creates it, or — if it already holds a synthetic dataset (`synth.json`) or one a killed run
+/// left half-written (`synth.partial`) — removes the folders this generator writes, the old `synth.json` and the
+/// temporary files of killed writers, so no frame of an earlier run survives. Then marks the folder as being
+/// written.
 fn prepare_root(root: &Path) -> Result<(), SynthError> {
     if root.exists() {
         let mut entries = std::fs::read_dir(root).map_err(|e| DatasetError::io(root, e))?;
         let empty = entries.next().is_none();
         if !empty {
-            if !root.join("synth.json").is_file() {
+            let config = root.join(SYNTH_CONFIG_FILE);
+            if !config.is_file() && !root.join(PARTIAL_MARKER).is_file() {
                 return Err(SynthError::OutputFolder {
                     path: root.into(),
-                    reason:
-                        "exists, is not empty and holds no synth.json; refusing to write a dataset into it"
-                            .into(),
+                    reason: format!(
+                        "exists, is not empty and holds no {SYNTH_CONFIG_FILE}; refusing to write a dataset into it"
+                    ),
                 });
+            }
+            // The marker first: a run killed from here on is still recognised as ours.
+            write_atomic(&root.join(PARTIAL_MARKER), b"")?;
+            if config.is_file() {
+                std::fs::remove_file(&config).map_err(|e| DatasetError::io(&config, e))?;
             }
             for folder in OWNED_FOLDERS {
                 let p = root.join(folder);
@@ -153,13 +168,36 @@ fn prepare_root(root: &Path) -> Result<(), SynthError> {
                     std::fs::remove_dir_all(&p).map_err(|e| DatasetError::io(&p, e))?;
                 }
             }
+            remove_stale_temp_files(root)?;
+            return Ok(());
         }
     }
-    std::fs::create_dir_all(root).map_err(|e| DatasetError::io(root, e))?;
+    write_atomic(&root.join(PARTIAL_MARKER), b"")?;
     Ok(())
 }
 
+/// Marks the dataset in `root` finished: `synth.json`, then the marker of a dataset being written removed.
+fn finish_root(root: &Path, config: &SynthConfig) -> Result<(), SynthError> {
+    write_json_atomic(&root.join(SYNTH_CONFIG_FILE), config)?;
+    let marker = root.join(PARTIAL_MARKER);
+    std::fs::remove_file(&marker).map_err(|e| DatasetError::io(&marker, e))?;
+    Ok(())
+}
+
+/// Removes what a failed generator wrote into `root` (the folders it owns, the marker), best effort: the error
+/// that stopped it is the one to report. A folder left empty is removed too.
+fn discard_partial(root: &Path) {
+    for folder in OWNED_FOLDERS {
+        let _ = std::fs::remove_dir_all(root.join(folder));
+    }
+    let _ = std::fs::remove_file(root.join(PARTIAL_MARKER));
+    let _ = std::fs::remove_dir(root);
+}
+
 /// Generates the dataset described by `config` under `root` and reports progress after every batch of frames.
+///
+/// A generator that fails (a full disk, an unwritable folder) removes what it wrote before returning the
+/// error; one that is killed leaves `synth.partial`, and the next run into `root` replaces it.
 ///
 /// # Errors
 /// [`SynthError::InvalidConfig`] for a bad config, [`SynthError::OutputFolder`] when `root` is a non-empty folder
@@ -171,8 +209,26 @@ pub fn generate_dataset(
 ) -> Result<DatasetSummary, SynthError> {
     config.validate()?;
     let start = Instant::now();
-    prepare_root(root)?;
-    write_json_atomic(&root.join("synth.json"), config)?;
+    if let Err(e) = prepare_root(root) {
+        if root.join(PARTIAL_MARKER).is_file() {
+            discard_partial(root);
+        }
+        return Err(e);
+    }
+    let result = write_dataset(config, root, progress, start);
+    if result.is_err() {
+        discard_partial(root);
+    }
+    result
+}
+
+/// The body of [`generate_dataset`] once `root` is prepared.
+fn write_dataset(
+    config: &SynthConfig,
+    root: &Path,
+    progress: &mut dyn FnMut(Progress),
+    start: Instant,
+) -> Result<DatasetSummary, SynthError> {
     let frames_total = config.total_sequences() * config.frames;
     let mut frames_done = 0;
     let mut sequences = Vec::new();
@@ -238,6 +294,7 @@ pub fn generate_dataset(
             box_coverage: coverage / generator.frames().max(1) as f64,
         });
     }
+    finish_root(root, config)?;
     Ok(DatasetSummary {
         root: root.into(),
         sequences,

@@ -69,7 +69,8 @@ mod vehicle;
 
 pub use config::{KITTI_CX, KITTI_CY, KITTI_FOCAL, KITTI_HEIGHT, KITTI_WIDTH, SceneKind, SynthConfig};
 pub use dataset::{
-    DatasetSummary, Progress, SequenceSummary, generate_dataset, render_and_open, synth_calib,
+    DatasetSummary, Progress, SYNTH_CONFIG_FILE, SequenceSummary, generate_dataset, render_and_open,
+    synth_calib,
 };
 pub use frame::{
     FULLY_VISIBLE_MAX_OCCLUDED, ObjectLabel, PARTLY_OCCLUDED_MAX_OCCLUDED, RenderedFrame, SequenceGenerator,

@@ -25,6 +25,7 @@ pub enum RectangleCriterion {
 
 /// The plausible sizes of one class, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ClassPrior {
     /// Typical size, used to complete the unseen side of an incomplete cluster.
     pub mean: Dimensions,

@@ -196,6 +196,62 @@ mod tests {
         assert!(err.contains("held_out") && err.contains("[demo]"), "{err}");
     }
 
+    /// The dotted paths of every table in `table` (nested tables and maps of tables, such as the size priors).
+    fn table_paths(table: &toml::Table, prefix: &[String], out: &mut Vec<Vec<String>>) {
+        out.push(prefix.to_vec());
+        for (key, value) in table {
+            if let toml::Value::Table(t) = value {
+                let mut path = prefix.to_vec();
+                path.push(key.clone());
+                table_paths(t, &path, out);
+            }
+        }
+    }
+
+    #[test]
+    fn an_unknown_key_in_any_section_of_the_resolved_config_is_refused_with_the_file_and_line() {
+        let text = DemoRunConfig::default().to_toml().unwrap();
+        let document: toml::Table = toml::from_str(&text).unwrap();
+        let mut paths = Vec::new();
+        table_paths(&document, &[], &mut paths);
+        // The size priors of a class (`[pseudo.boxfit.priors.Car]`) and their `mean`/`min`/`max` are among them.
+        assert!(
+            paths
+                .iter()
+                .any(|p| p.ends_with(&["priors".into(), "Car".into(), "mean".into()])),
+            "{paths:?}"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("typo.toml");
+        let mut accepted = Vec::new();
+        for path in &paths {
+            // Skip a map keyed by class itself: a new key there is a new class, not a typo.
+            if path.last().is_some_and(|k| k == "priors" || k == "radius_by_class") {
+                continue;
+            }
+            let mut edited = document.clone();
+            let mut table = &mut edited;
+            for key in path {
+                table = table.get_mut(key).and_then(toml::Value::as_table_mut).unwrap();
+            }
+            table.insert("not_a_setting".into(), toml::Value::Integer(1));
+            std::fs::write(&file, toml::to_string(&edited).unwrap()).unwrap();
+            match DemoRunConfig::from_toml_file(&file) {
+                Ok(_) => accepted.push(path.join(".")),
+                Err(e) => {
+                    let err = e.to_string();
+                    assert!(
+                        err.contains("typo.toml") && err.contains("not_a_setting") && err.contains("line "),
+                        "[{}]: {err}",
+                        path.join(".")
+                    );
+                }
+            }
+        }
+        assert!(accepted.is_empty(), "sections that accept an unknown key: {accepted:?}");
+        assert!(paths.len() > 30, "only {} sections: {paths:?}", paths.len());
+    }
+
     #[test]
     fn validation_covers_the_stages_and_the_demo() {
         let mut config = DemoRunConfig::default();

@@ -22,7 +22,9 @@ pub mod config;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use ba2det_data::io::{read_json, write_atomic, write_json_atomic, write_png_atomic};
+use ba2det_data::io::{
+    copy_atomic, read_json, remove_stale_temp_files, write_atomic, write_json_atomic, write_png_atomic,
+};
 use ba2det_data::kitti::TrackingDataset;
 use ba2det_data::synth::{SynthConfig, generate_dataset};
 use ba2det_pipeline::progress;
@@ -44,7 +46,8 @@ pub fn run_name(gt_fraction: f64) -> String {
     format!("gt-{:03}", (100.0 * gt_fraction).round() as i64)
 }
 
-/// Copies the folder `from` into `to` (files that exist in `to` are kept).
+/// Copies the folder `from` into `to` (files that exist in `to` are kept), each file atomically so that a killed
+/// copy leaves no truncated file to be kept by the next one.
 fn copy_tree(from: &Path, to: &Path) -> Result<(), TrainError> {
     std::fs::create_dir_all(to).map_err(|e| TrainError::io("creating", to, e))?;
     let list = |e| TrainError::io("listing", from, e);
@@ -54,7 +57,7 @@ fn copy_tree(from: &Path, to: &Path) -> Result<(), TrainError> {
         if path.is_dir() {
             copy_tree(&path, &target)?;
         } else if !target.exists() {
-            std::fs::copy(&path, &target).map_err(|e| TrainError::io("copying", &path, e))?;
+            copy_atomic(&path, &target)?;
         }
     }
     Ok(())
@@ -62,7 +65,8 @@ fn copy_tree(from: &Path, to: &Path) -> Result<(), TrainError> {
 
 /// Generates the dataset unless `data` already holds the one `synth` describes.
 fn prepare_dataset(data: &Path, synth: &SynthConfig, options: &StageOptions) -> Result<bool, TrainError> {
-    let existing: Option<SynthConfig> = read_json(&data.join("synth.json")).ok();
+    // `synth.json` is written last: it marks a finished dataset (a killed generator leaves none).
+    let existing: Option<SynthConfig> = read_json(&data.join(ba2det_data::synth::SYNTH_CONFIG_FILE)).ok();
     if !options.fresh && existing.as_ref() == Some(synth) && data.join("label_02").is_dir() {
         return Ok(false);
     }
@@ -129,6 +133,8 @@ pub fn run_demo(
     };
     config.validate().map_err(config_error)?;
     std::fs::create_dir_all(out).map_err(|e| TrainError::io("creating", out, e))?;
+    // What a killed demo left half-written (the finished files it wrote are reused below).
+    remove_stale_temp_files(out)?;
     let mut report = DemoReport {
         command: command.to_string(),
         max_distance: demo.max_distance,

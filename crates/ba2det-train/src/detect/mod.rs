@@ -272,6 +272,8 @@ impl fmt::Display for DetectReport {
 /// # Errors
 /// As [`images`] and [`video`].
 pub fn run(predictor: &Predictor, options: &DetectOptions) -> Result<DetectReport, TrainError> {
+    // What a killed run left half-written; every output is written again (atomically).
+    ba2det_data::io::remove_stale_temp_files(&options.out)?;
     write_record(predictor, options)?;
     match &options.video {
         Some(video_options) => video(predictor, options, video_options),

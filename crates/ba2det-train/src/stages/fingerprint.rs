@@ -22,6 +22,9 @@ use crate::TrainError;
 /// The file, beside a finished artefact, that holds the fingerprint of the inputs it was made from.
 pub(crate) const FINGERPRINT_FILE: &str = "inputs.fingerprint";
 
+/// The code version in every fingerprint: an artefact made by another release of ba2det is recomputed.
+pub(crate) const CODE_VERSION: &str = concat!("ba2det ", env!("CARGO_PKG_VERSION"));
+
 const FNV_OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
 const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
 

@@ -15,29 +15,33 @@
 //!
 //! Videos whose 3D ground truth is used (semi-supervised mode, [`super::gt_sequences`]) pass through every round
 //! unchanged, so `gt_fraction` 0 and 1 take the same path; when no video is left to relabel (`gt_fraction` 1)
-//! the round's labels equal the previous ones and the previous detector is copied instead of retrained. A killed run resumes: a round with `metrics.json` is
-//! skipped, a sequence whose round labels exist is not relabelled again, and training resumes from its last
-//! checkpoint (all recomputed with `fresh`).
+//! the round's labels equal the previous ones and the previous detector is copied instead of retrained. A round
+//! is reused only under the fingerprint of its inputs (`RUN/round-N/inputs.fingerprint`: code version, config,
+//! the relabelling detector's weights, the labels it starts from); otherwise its folder is recomputed. A killed
+//! run resumes: a round with `metrics.json` is skipped, a sequence whose round labels and relabelling counts (`RUN/round-N/relabel/SSSS.json`) exist is
+//! not relabelled again, and training resumes from its last checkpoint (all recomputed with `fresh`).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use ba2det_data::io::{read_json, write_json_atomic};
+use ba2det_data::io::{copy_atomic, read_json, write_json_atomic};
 use ba2det_data::kitti::{Sequence, TrackedObject, TrackingDataset};
 use ba2det_geom::WorldFromCamera;
 use ba2det_model::DecodeConfig;
+use ba2det_pipeline::labels::heading_file;
 use ba2det_pipeline::lba::{LbaConfig, MergePolicy, merge_labels, refine_sequence};
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
+use super::fingerprint::{CODE_VERSION, FINGERPRINT_FILE, Fingerprint, record, recorded};
 use super::labels::{labels_done, read_labels, write_labels};
 use super::poses::ego_poses;
 use super::split::{detector_split, gt_sequences};
 use super::{Ba2detConfig, RunLayout, StageOptions};
 use crate::relabel::detect_sequence;
 use crate::training::{FINAL_MODEL_DIR, LabelSource, SUMMARY_FILE, TrainOptions, train_detector};
-use crate::{Predictor, TrainError, TrainSummary, ValidationMetrics};
+use crate::{Predictor, TrainError, TrainSummary, TrainingConfig, ValidationMetrics};
 
 /// The file that marks a finished round: `RUN/round-N/metrics.json`.
 pub const ROUND_METRICS_FILE: &str = "metrics.json";
@@ -110,6 +114,20 @@ impl LabelCounts {
     }
 }
 
+/// What relabelling one video found (`RUN/round-N/relabel/SSSS.json`, written after its labels): read back
+/// when a resumed round finds the video's labels done, so that the round's sums are those of an uninterrupted
+/// run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RelabelCounts {
+    kept_detections: usize,
+    tracks: usize,
+    refined_tracks: usize,
+}
+
+/// Per-video [`RelabelCounts`] of a round: `RUN/round-N/relabel`.
+const RELABEL_COUNTS_DIR: &str = "relabel";
+
 /// What one round did (`RUN/round-N/metrics.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RoundMetrics {
@@ -125,8 +143,8 @@ pub struct RoundMetrics {
     pub previous_labels: LabelCounts,
     /// Labels of this round (all training videos).
     pub labels: LabelCounts,
-    /// Detections kept after the score filter and depth cap, summed over the relabelled videos (0 for videos
-    /// whose labels were reused).
+    /// Detections kept after the score filter and depth cap, summed over the relabelled videos (those of a
+    /// killed invocation included).
     pub kept_detections: usize,
     /// 3D tracks, summed over the relabelled videos.
     pub tracks: usize,
@@ -260,10 +278,48 @@ fn copy_detector(from: &Path, to: &Path) -> Result<(), TrainError> {
     for file in files {
         let source = from.join(&file);
         if source.is_file() {
-            std::fs::copy(&source, to.join(&file)).map_err(|e| TrainError::io("copying", &source, e))?;
+            // Atomically: a killed copy leaves no truncated weights for the next run to keep.
+            copy_atomic(&source, &to.join(&file))?;
         }
     }
     Ok(())
+}
+
+/// The fingerprint of what round `round` is made from: the code version, the whole-run config (its `retrain`
+/// and `detector` sections and the GT fraction), the weights of the detector that relabels and, per training
+/// sequence in name order, the labels it starts from. A finished round (or a killed one's labels and
+/// checkpoints) is reused only under the same fingerprint: a retrained lba detector or previous round, or
+/// changed labels or settings, recompute the round.
+///
+/// # Errors
+/// [`TrainError::Io`] naming a file that exists but cannot be read.
+fn round_inputs(
+    layout: &RunLayout,
+    round: usize,
+    train_names: &[String],
+    config: &Ba2detConfig,
+    detector_config: &TrainingConfig,
+) -> Result<String, TrainError> {
+    let mut fingerprint = Fingerprint::new();
+    fingerprint
+        .bytes(CODE_VERSION.as_bytes())
+        .json(&config.retrain)?
+        .json(detector_config)?
+        .json(&config.gt_fraction)?;
+    let weights = previous_detector(layout, round).join(FINAL_MODEL_DIR);
+    fingerprint
+        .file(&weights.join(ba2det_model::checkpoint::WEIGHTS_FILE))?
+        .file(&weights.join(ba2det_model::checkpoint::CONFIG_FILE))?;
+    let base = previous_labels(layout, round);
+    let mut names: Vec<&String> = train_names.iter().collect();
+    names.sort_unstable();
+    for name in names {
+        fingerprint
+            .bytes(name.as_bytes())
+            .file(&RunLayout::label_file(&base, name))?
+            .file(&heading_file(&base, name))?;
+    }
+    Ok(fingerprint.hex())
 }
 
 /// Runs the `retrain` stage on the training sequences of `data` into `run`.
@@ -279,6 +335,8 @@ pub fn run_retrain(
     options: &StageOptions,
 ) -> Result<RetrainSummary, TrainError> {
     let layout = RunLayout::new(run);
+    // What a killed run left half-written (its finished rounds and labels are reused below).
+    ba2det_data::io::remove_stale_temp_files(run)?;
     let dataset = TrackingDataset::open(data)?;
     let (train_names, mut detector_config) = detector_split(&dataset.sequence_names(), &config.detector)?;
     let gt_names = gt_sequences(&train_names, config.gt_fraction);
@@ -292,7 +350,10 @@ pub fn run_retrain(
     for round in 1..=config.retrain.rounds {
         let round_dir = layout.round_dir(round);
         let metrics_path = round_dir.join(ROUND_METRICS_FILE);
-        if metrics_path.is_file() && !options.fresh {
+        let fingerprint_file = round_dir.join(FINGERPRINT_FILE);
+        let inputs = round_inputs(&layout, round, &train_names, config, &detector_config)?;
+        let same_inputs = recorded(&fingerprint_file).as_deref() == Some(inputs.as_str());
+        if metrics_path.is_file() && same_inputs && !options.fresh {
             summary.rounds.push(read_json(&metrics_path)?);
             summary.reused += 1;
             continue;
@@ -308,9 +369,12 @@ pub fn run_retrain(
         }
         let labels_dir = layout.round_labels(round);
         let unfiltered_dir = round_dir.join(UNFILTERED_LABELS_DIR);
-        if options.fresh && round_dir.exists() {
+        // What an earlier invocation left here was made from other inputs (or is asked to be recomputed): it
+        // goes, and the fingerprint of these inputs marks what follows (a killed run resumes under it).
+        if (options.fresh || !same_inputs) && round_dir.exists() {
             std::fs::remove_dir_all(&round_dir).map_err(|e| TrainError::io("removing", &round_dir, e))?;
         }
+        record(&fingerprint_file, &inputs)?;
 
         let relabel_start = Instant::now();
         let predictor = Predictor::load(&detector.join(FINAL_MODEL_DIR), device)?;
@@ -333,12 +397,21 @@ pub fn run_retrain(
             let base = read_labels(&base_dir, name)?;
             metrics.previous_labels.add(&base.0, &base.1);
             let is_gt = gt_names.contains(name);
+            let counts_path = round_dir.join(RELABEL_COUNTS_DIR).join(format!("{name}.json"));
             let done = labels_done(&labels_dir, name)
-                && (!config.retrain.write_unfiltered || is_gt || labels_done(&unfiltered_dir, name));
+                && (is_gt
+                    || ((!config.retrain.write_unfiltered || labels_done(&unfiltered_dir, name))
+                        && counts_path.is_file()));
             if is_gt {
                 metrics.ground_truth.push(name.clone());
             } else {
                 metrics.relabelled.push(name.clone());
+            }
+            if done && !is_gt {
+                let counts: RelabelCounts = read_json(&counts_path)?;
+                metrics.kept_detections += counts.kept_detections;
+                metrics.tracks += counts.tracks;
+                metrics.refined_tracks += counts.refined_tracks;
             }
             if !done {
                 if is_gt {
@@ -372,6 +445,13 @@ pub fn run_retrain(
                         write_labels(&unfiltered_dir, name, &u.labels, &u.modulo_pi)?;
                     }
                     write_labels(&labels_dir, name, &r.labels, &r.modulo_pi)?;
+                    // Last: with the labels, it marks the video relabelled.
+                    let counts = RelabelCounts {
+                        kept_detections: r.kept_detections,
+                        tracks: r.tracks,
+                        refined_tracks: r.refined_tracks,
+                    };
+                    write_json_atomic(&counts_path, &counts)?;
                 }
             }
             let (labels, modulo_pi) = read_labels(&labels_dir, name)?;
@@ -509,6 +589,70 @@ mod tests {
             assert!(labels_done(&layout.round_labels(1), name), "{name}");
         }
         assert!(layout.round_dir(1).join(ROUND_METRICS_FILE).is_file());
+    }
+
+    /// A finished round is reused only while what it was made from is unchanged: other lba labels, another lba
+    /// detector or another setting recompute it (with its relabelling counts those of the new labels).
+    #[test]
+    fn a_finished_round_is_recomputed_when_its_labels_detector_or_settings_change() {
+        let dir = tempfile::tempdir().unwrap();
+        let (run, data, mut config) = tiny_run(dir.path());
+        let layout = RunLayout::new(&run);
+        let (device, options) = (Device::default(), StageOptions::default());
+        let first = run_retrain(&run, &data, &config, &device, &options).unwrap();
+        assert_eq!(first.reused, 0);
+        let again = run_retrain(&run, &data, &config, &device, &options).unwrap();
+        assert_eq!((again.reused, &again.rounds), (1, &first.rounds));
+
+        // The lba stage ran again and one video lost a line.
+        let (labels, modulo_pi) = read_labels(&layout.lba_labels(), "0000").unwrap();
+        write_labels(&layout.lba_labels(), "0000", &labels[1..], &modulo_pi).unwrap();
+        let relabelled = run_retrain(&run, &data, &config, &device, &options).unwrap();
+        assert_eq!(relabelled.reused, 0);
+        assert_eq!(
+            relabelled.rounds[0].previous_labels.lines + 1,
+            first.rounds[0].previous_labels.lines
+        );
+        assert_eq!(
+            run_retrain(&run, &data, &config, &device, &options)
+                .unwrap()
+                .reused,
+            1
+        );
+
+        // Another lba detector (one more step).
+        config.detector.max_steps = Some(2);
+        train_detector(
+            &layout.lba_detector(),
+            &data,
+            &LabelSource::GroundTruth,
+            &config.detector,
+            &device,
+            &TrainOptions::default(),
+        )
+        .unwrap();
+        config.detector.max_steps = Some(1);
+        assert_eq!(
+            run_retrain(&run, &data, &config, &device, &options)
+                .unwrap()
+                .reused,
+            0
+        );
+        assert_eq!(
+            run_retrain(&run, &data, &config, &device, &options)
+                .unwrap()
+                .reused,
+            1
+        );
+
+        // Another relabelling setting.
+        config.retrain.batch_size += 1;
+        assert_eq!(
+            run_retrain(&run, &data, &config, &device, &options)
+                .unwrap()
+                .reused,
+            0
+        );
     }
 
     #[test]

@@ -85,6 +85,8 @@ pub fn run_gba_shard(
 ) -> Result<GbaShardSummary, TrainError> {
     let start = Instant::now();
     let layout = RunLayout::new(run);
+    // What a killed shard left half-written (a live shard's temporary files are kept).
+    ba2det_data::io::remove_stale_temp_files(run)?;
     let dataset = TrackingDataset::open(data)?;
     let names = dataset.sequence_names();
     let (train, _) = detector_split(&names, &config.detector)?;

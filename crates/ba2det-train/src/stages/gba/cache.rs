@@ -10,24 +10,28 @@ use super::learner::train_learner;
 use super::sequence::{LabelledSequence, complete_objects};
 use super::{GbaMode, GbaSummary, LearnerStatus, TRAINING_FILE};
 use crate::TrainError;
-use crate::stages::fingerprint::{FINGERPRINT_FILE, Fingerprint, forget, record, recorded};
+use crate::stages::fingerprint::{CODE_VERSION, FINGERPRINT_FILE, Fingerprint, forget, record, recorded};
 use crate::stages::{Ba2detConfig, RunLayout, StageOptions};
 
-/// The fingerprint of what G_θ trains on: the `gba` and `pseudo` config sections and, per pseudo-labelled
-/// sequence in name order, its reconstruction (`RUN/reconstruction/SSSS/reconstruction.json`) and its box-fit
-/// labels and provenance (`RUN/pseudo-boxfit`), from which the complete objects are drawn. A cached G_θ is
-/// reused only under the same fingerprint, so recomputed reconstructions or box fits retrain it.
+/// The fingerprint of what G_θ trains on: the code version (`version`, [`CODE_VERSION`] but in tests), the
+/// `gba` and `pseudo` config sections and, per pseudo-labelled sequence (`names`) in name order, its reconstruction
+/// (`RUN/reconstruction/SSSS/reconstruction.json`) and its box-fit labels and provenance (`RUN/pseudo-boxfit`),
+/// from which the complete objects are drawn. A cached G_θ is reused only under the same fingerprint, so another
+/// release, a changed setting, or recomputed reconstructions or box fits retrain it.
 ///
 /// # Errors
 /// [`TrainError::Io`] naming a file that exists but cannot be read.
-fn learner_inputs(
+pub(super) fn learner_inputs(
+    version: &str,
     layout: &RunLayout,
-    labelled: &[LabelledSequence],
+    mut names: Vec<&str>,
     config: &Ba2detConfig,
 ) -> Result<String, TrainError> {
     let mut fingerprint = Fingerprint::new();
-    fingerprint.json(&config.gba)?.json(&config.pseudo)?;
-    let mut names: Vec<&str> = labelled.iter().map(|s| s.name.as_str()).collect();
+    fingerprint
+        .bytes(version.as_bytes())
+        .json(&config.gba)?
+        .json(&config.pseudo)?;
     names.sort_unstable();
     let boxfit = layout.boxfit_labels();
     for name in names {
@@ -70,7 +74,8 @@ pub(super) fn trained_or_cached_learner(
             let training_file = dir.join(TRAINING_FILE);
             let cached = dir.join(ba2det_model::gba_learner::checkpoint::GBA_CONFIG_FILE);
             let fingerprint_file = dir.join(FINGERPRINT_FILE);
-            let inputs = learner_inputs(layout, labelled, config)?;
+            let names = labelled.iter().map(|s| s.name.as_str()).collect();
+            let inputs = learner_inputs(CODE_VERSION, layout, names, config)?;
             if !options.fresh
                 && cached.is_file()
                 && recorded(&fingerprint_file).as_deref() == Some(inputs.as_str())

@@ -79,6 +79,8 @@ pub fn run_gba(
     let start = Instant::now();
     let layout = RunLayout::new(run);
     std::fs::create_dir_all(layout.gba_dir()).map_err(|e| TrainError::io("creating", layout.gba_dir(), e))?;
+    // What a killed run left half-written (its finished artefacts are reused under their fingerprints).
+    ba2det_data::io::remove_stale_temp_files(run)?;
     let toml = config.to_toml().map_err(|reason| TrainError::Config {
         path: layout.config_file(),
         reason,

@@ -283,6 +283,43 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
     assert_eq!(changed.learner, LearnerStatus::Trained, "{changed}");
     let last = run_gba(&run, &data, &config, &device, &options).unwrap();
     assert_eq!(last.learner, LearnerStatus::Cached, "{last}");
+
+    // A changed G_θ setting trains it again (the reconstructions stay cached).
+    config.gba.samples_per_object = 2;
+    let retuned = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(retuned.learner, LearnerStatus::Trained, "{retuned}");
+    assert!(!retuned.cached_reconstructions.is_empty(), "{retuned}");
+
+    // A run folder left by an older release: the same inputs under another code version.
+    let layout = RunLayout::new(&run);
+    let fingerprint_file = layout
+        .gba_dir()
+        .join(crate::stages::fingerprint::FINGERPRINT_FILE);
+    let current = crate::stages::fingerprint::recorded(&fingerprint_file).unwrap();
+    // The pseudo-labelled sequences: those with box-fit labels.
+    let names: Vec<String> = std::fs::read_dir(layout.boxfit_labels().join("label_02"))
+        .unwrap()
+        .map(|e| {
+            e.unwrap()
+                .path()
+                .file_stem()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    let of = |version: &str| {
+        let names = names.iter().map(String::as_str).collect();
+        super::cache::learner_inputs(version, &layout, names, &config).unwrap()
+    };
+    assert_eq!(of(crate::stages::fingerprint::CODE_VERSION), current, "{names:?}");
+    let older = of("ba2det 0.0.0");
+    assert_ne!(older, current);
+    crate::stages::fingerprint::record(&fingerprint_file, &older).unwrap();
+    let upgraded = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(upgraded.learner, LearnerStatus::Trained, "{upgraded}");
+    let cached = run_gba(&run, &data, &config, &device, &options).unwrap();
+    assert_eq!(cached.learner, LearnerStatus::Cached, "{cached}");
 }
 
 #[test]

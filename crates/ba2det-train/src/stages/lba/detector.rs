@@ -4,43 +4,55 @@
 use std::path::Path;
 
 use ba2det_data::io::read_json;
+use ba2det_data::kitti::TrackingDataset;
 use ba2det_pipeline::labels::heading_file;
 use burn::prelude::Device;
 
-use crate::stages::fingerprint::{FINGERPRINT_FILE, Fingerprint, record, recorded};
+use crate::stages::fingerprint::{CODE_VERSION, FINGERPRINT_FILE, Fingerprint, record, recorded};
 use crate::stages::{RunLayout, StageOptions};
 use crate::training::{
     FINAL_MODEL_DIR, LabelSource, RUN_CONFIG_FILE, SUMMARY_FILE, TrainOptions, train_detector,
 };
 use crate::{TrainError, TrainSummary, TrainingConfig};
 
-/// The fingerprint of the detector's training labels: per training sequence in name order, the bytes of its
-/// GBA label file and heading file in `RUN/pseudo`. The config is compared on its own (a changed config may
-/// resume the old checkpoints; changed labels may not).
+/// The fingerprint of what the detector trains on but its config: the code version (`version`,
+/// [`CODE_VERSION`] but in tests) and, per training sequence in name order, the bytes of its GBA label file and
+/// heading file in `RUN/pseudo` and of its frames in `data`. The config is compared on its own (a changed config
+/// may resume the old checkpoints; changed labels, images or code may not).
 ///
 /// # Errors
-/// [`TrainError::Io`] naming a file that exists but cannot be read.
-fn detector_inputs(gba_dir: &Path, train_names: &[String]) -> Result<String, TrainError> {
+/// [`TrainError::Io`] naming a file that exists but cannot be read; dataset errors naming a sequence whose
+/// frames cannot be listed.
+pub(super) fn detector_inputs(
+    version: &str,
+    dataset: &TrackingDataset,
+    gba_dir: &Path,
+    train_names: &[String],
+) -> Result<String, TrainError> {
     let mut names: Vec<&String> = train_names.iter().collect();
     names.sort_unstable();
     let mut fingerprint = Fingerprint::new();
+    fingerprint.bytes(version.as_bytes());
     for name in names {
         fingerprint
             .bytes(name.as_bytes())
             .file(&RunLayout::label_file(gba_dir, name))?
             .file(&heading_file(gba_dir, name))?;
+        for frame in dataset.load_sequence(name)?.frames {
+            fingerprint.file(&frame.image_path)?;
+        }
     }
     Ok(fingerprint.hex())
 }
 
 /// Trains (or reuses) the detector on the GBA labels; returns its summary and whether it was reused.
 ///
-/// A finished detector is reused when its config is `detector_config` and it was trained on the same labels
-/// (the fingerprint in `RUN/lba/detector/inputs.fingerprint`). Otherwise it trains, resuming the checkpoints
-/// there only when the labels are the same.
+/// A finished detector is reused when its config is `detector_config` and it was trained on the same labels,
+/// frames and code (the fingerprint in `RUN/lba/detector/inputs.fingerprint`). Otherwise it trains, resuming
+/// the checkpoints there only when those are the same.
 pub(super) fn detector_on_gba_labels(
     layout: &RunLayout,
-    data: &Path,
+    dataset: &TrackingDataset,
     detector_config: &TrainingConfig,
     device: &Device,
     options: &StageOptions,
@@ -48,7 +60,12 @@ pub(super) fn detector_on_gba_labels(
     let dir = layout.lba_detector();
     let summary_path = dir.join(SUMMARY_FILE);
     let fingerprint_file = dir.join(FINGERPRINT_FILE);
-    let inputs = detector_inputs(&layout.gba_labels(), &detector_config.data.train_sequences)?;
+    let inputs = detector_inputs(
+        CODE_VERSION,
+        dataset,
+        &layout.gba_labels(),
+        &detector_config.data.train_sequences,
+    )?;
     let same_inputs = recorded(&fingerprint_file).as_deref() == Some(inputs.as_str());
     let finished = !options.fresh
         && same_inputs
@@ -71,6 +88,13 @@ pub(super) fn detector_on_gba_labels(
         progress: options.progress,
     };
     let labels = LabelSource::LabelSet(layout.gba_labels());
-    let summary = train_detector(&dir, data, &labels, detector_config, device, &train_options)?;
+    let summary = train_detector(
+        &dir,
+        dataset.root(),
+        &labels,
+        detector_config,
+        device,
+        &train_options,
+    )?;
     Ok((summary, false))
 }

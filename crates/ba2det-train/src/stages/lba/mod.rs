@@ -15,9 +15,9 @@
 //!
 //! Ego poses come from the run's reconstruction (`RUN/reconstruction/SSSS/reconstruction.json`), else from the
 //! dataset ([`super::poses::ego_poses`]). A killed run resumes: a finished detector is reused when its
-//! resolved config equals the run's and it was trained on the same GBA labels (a fingerprint of their bytes,
-//! `RUN/lba/detector/inputs.fingerprint`); under a changed config training resumes from its last checkpoint,
-//! under changed labels it starts over. A video whose labels exist is not refined again while the detector is
+//! resolved config equals the run's and it was trained on the same GBA labels, frames and code version (a
+//! fingerprint of their bytes, `RUN/lba/detector/inputs.fingerprint`); under a changed config training resumes
+//! from its last checkpoint, under changed labels, frames or code it starts over. A video whose labels exist is not refined again while the detector is
 //! reused (`fresh` recomputes everything).
 //!
 //! When the dataset has 3D ground truth with motion flags (`meta/`), each video also reports the recall of the
@@ -83,6 +83,8 @@ pub fn run_lba(
 ) -> Result<LbaSummary, TrainError> {
     let start = Instant::now();
     let layout = RunLayout::new(run);
+    // What a killed run left half-written (its finished artefacts are reused below).
+    ba2det_data::io::remove_stale_temp_files(run)?;
     let dataset = TrackingDataset::open(data)?;
     let (train_names, detector_config) = detector_split(&dataset.sequence_names(), &config.detector)?;
     let gba_dir = layout.gba_labels();
@@ -99,7 +101,7 @@ pub fn run_lba(
     let gt_names = gt_sequences(&train_names, config.gt_fraction);
 
     let (training, detector_reused) =
-        detector_on_gba_labels(&layout, data, &detector_config, device, options)?;
+        detector_on_gba_labels(&layout, &dataset, &detector_config, device, options)?;
     let weights = layout.lba_detector().join(FINAL_MODEL_DIR);
     let predictor = Predictor::load(&weights, device)?;
     let out_dir = layout.lba_labels();

@@ -1,4 +1,5 @@
 use super::*;
+use crate::stages::fingerprint::{FINGERPRINT_FILE, record, recorded};
 use ba2det_data::kitti::{KittiObject, ObjectClass};
 use ba2det_data::synth::render_and_open;
 use ba2det_model::DetectorConfig;
@@ -165,6 +166,47 @@ fn changed_gba_labels_retrain_the_finished_detector_under_the_same_config() {
         "{training:?}"
     );
     assert_eq!(changed.sequences[0].labels, kept.len(), "{changed}");
+    let last = run_lba(&run, &data, &config, &device, &options).unwrap();
+    assert!(last.detector_reused, "{last}");
+}
+
+/// The finished detector is also retrained when it was made by another release of ba2det (the code version in
+/// its fingerprint) or when a frame it trained on changed, and reused again afterwards.
+#[test]
+fn another_code_version_or_a_changed_frame_retrains_the_finished_detector() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, run) = (dir.path().join("data"), dir.path().join("run"));
+    render_and_open(&data, 1, 2, 4, 0.25).unwrap();
+    let layout = RunLayout::new(&run);
+    let config = tiny_config();
+    let (device, options) = (Device::default(), StageOptions::default());
+    write_gba_labels(&data, &layout);
+    let first = run_lba(&run, &data, &config, &device, &options).unwrap();
+    assert!(!first.detector_reused, "{first}");
+
+    // A run folder left by an older release: the same labels and frames under another code version.
+    let dataset = TrackingDataset::open(&data).unwrap();
+    let (train_names, _) = detector_split(&dataset.sequence_names(), &config.detector).unwrap();
+    let fingerprint_file = layout.lba_detector().join(FINGERPRINT_FILE);
+    let older =
+        detector::detector_inputs("ba2det 0.0.0", &dataset, &layout.gba_labels(), &train_names).unwrap();
+    assert_ne!(recorded(&fingerprint_file).as_deref(), Some(older.as_str()));
+    record(&fingerprint_file, &older).unwrap();
+    let upgraded = run_lba(&run, &data, &config, &device, &options).unwrap();
+    assert!(!upgraded.detector_reused, "{upgraded}");
+    let again = run_lba(&run, &data, &config, &device, &options).unwrap();
+    assert!(again.detector_reused, "{again}");
+
+    // One pixel of one training frame.
+    let frame = dataset.load_sequence(&train_names[0]).unwrap().frames[1]
+        .image_path
+        .clone();
+    let mut image = image::open(&frame).unwrap().to_rgb8();
+    let pixel = image.get_pixel_mut(3, 3);
+    pixel.0[0] = pixel.0[0].wrapping_add(1);
+    image.save(&frame).unwrap();
+    let changed = run_lba(&run, &data, &config, &device, &options).unwrap();
+    assert!(!changed.detector_reused, "{changed}");
     let last = run_lba(&run, &data, &config, &device, &options).unwrap();
     assert!(last.detector_reused, "{last}");
 }
