@@ -131,8 +131,8 @@ fn a_detect_killed_at_random_moments_and_run_again_writes_the_bytes_of_an_uninte
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The smallest demo that goes through every resume path of the full one: a 4-sequence dataset (3 training, 1
-/// held out) of 16 frames at quarter size, a tiny detector, one retraining round, GT fractions 0 and 1 (the
+/// The smallest demo that goes through every resume path of the full one: a 3-sequence dataset (2 training, 1
+/// held out) of 30 frames at half size (the smallest synthetic videos that reconstruct), a tiny detector, one retraining round, GT fractions 0 and 1 (the
 /// second run copies the first's reconstructions and its retrain round copies the lba detector).
 const TINY_DEMO: &str = r#"
 gt_fraction = 0.0
@@ -146,9 +146,9 @@ eval_frame_step = 4
 
 [demo.synth]
 seed = 1
-sequences = 4
-frames = 16
-scale = 0.25
+sequences = 3
+frames = 30
+scale = 0.5
 
 [detector]
 epochs = 2
@@ -190,6 +190,32 @@ write_unfiltered = true
 
 [pseudo.boxfit.agreement]
 silhouette_scale = [0.966, 0.936]
+
+[gba]
+min_complete_objects = 1
+samples_per_object = 2
+epochs = 2
+max_steps = 6
+
+# Every fitted box counts as complete (30 small frames see no car from 30° of directions), so that G_θ trains.
+[pseudo.boxfit.completeness]
+min_view_span_deg = 0.0
+min_points = 0
+min_extent_fraction = 0.0
+min_agreement = 0.0
+
+# The 8-step detector scores low: keep its detections, so that 3D tracking and local BA run.
+[lba.decode]
+score_threshold = 0.02
+
+[lba.refine]
+min_score = 0.0
+
+[retrain.decode]
+score_threshold = 0.02
+
+[retrain.refine]
+min_score = 0.0
 "#;
 
 #[test]

@@ -81,13 +81,23 @@ pub fn copy_atomic(from: &Path, to: &Path) -> Result<(), DatasetError> {
 /// # Errors
 /// [`DatasetError::Io`] naming the path when a folder cannot be created or the file cannot be written or renamed.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    write_atomic_with(path, |w| w.write_all(bytes))
+}
+
+/// Writes `path` atomically through `write`, which streams into the temporary file (so that a large file is
+/// never held in memory whole), creating parent folders.
+fn write_atomic_with(
+    path: &Path,
+    write: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> Result<(), DatasetError> {
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).map_err(|e| DatasetError::io(parent, e))?;
     }
     let tmp = temp_path(path);
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+        write(&mut w)?;
+        let f = w.into_inner().map_err(std::io::IntoInnerError::into_error)?;
         f.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
@@ -98,16 +108,32 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
     Ok(())
 }
 
-/// Serialises `value` as pretty JSON to `path` atomically.
+/// Serialises `value` as pretty JSON to `path` atomically, streamed (a 1,000-frame reconstruction is over
+/// 100 MB of JSON).
 ///
 /// # Errors
 /// [`DatasetError::Json`] when serialisation fails, [`DatasetError::Io`] when writing fails.
 pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<(), DatasetError> {
-    let bytes = serde_json::to_vec_pretty(value).map_err(|e| DatasetError::Json {
-        path: path.into(),
-        source: e,
-    })?;
-    write_atomic(path, &bytes)
+    let mut json_error = None;
+    let result = write_atomic_with(path, |w| {
+        serde_json::to_writer_pretty(w, value).map_err(|e| {
+            if e.is_io() {
+                // The original I/O error (a full disk), named with the path below.
+                std::io::Error::from(e)
+            } else {
+                let text = e.to_string();
+                json_error = Some(e);
+                std::io::Error::other(text)
+            }
+        })
+    });
+    match json_error {
+        Some(source) => Err(DatasetError::Json {
+            path: path.into(),
+            source,
+        }),
+        None => result,
+    }
 }
 
 /// Reads and parses a JSON file.
@@ -115,8 +141,9 @@ pub fn write_json_atomic<T: serde::Serialize>(path: &Path, value: &T) -> Result<
 /// # Errors
 /// [`DatasetError::Io`] or [`DatasetError::Json`] naming the path.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, DatasetError> {
-    let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| DatasetError::Json {
+    // Streamed, so that a large file (a long video's reconstruction) is not held in memory beside its value.
+    let file = std::fs::File::open(path).map_err(|e| DatasetError::io(path, e))?;
+    serde_json::from_reader(std::io::BufReader::new(file)).map_err(|e| DatasetError::Json {
         path: path.into(),
         source: e,
     })

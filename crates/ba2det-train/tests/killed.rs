@@ -3,7 +3,8 @@
 //! run, on 1 thread against 2: labels, provenance, reconstructions, G_θ, every checkpoint with its AdamW state,
 //! logs and metrics (without their wall-clock times; see `ba2det-cli/tests/support/kill.rs`).
 //!
-//! The dataset is tiny (4 sequences of 16 frames at quarter size: 3 train, 1 validates) and so is the detector;
+//! The dataset is tiny (3 sequences of 30 frames at half size, the smallest synthetic videos that reconstruct:
+//! 2 train, 1 validates) and so is the detector;
 //! the lba and retrain tests start from a copy of a run folder the earlier stages finished. `BA2DET_KILL_SEED=N`
 //! replays the kill moments of a failure (each test prints its seed).
 
@@ -20,7 +21,9 @@ use kill::{assert_same_trees, kill_and_rerun, kill_seed, run_to_end};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ba2det-train");
 
-/// The whole-run config: a 128 × 48 detector trained 2 epochs of 2 steps, G_θ a few steps, one retrain round.
+/// The whole-run config: a 128 × 48 detector trained 2 epochs of 4 steps (a kill in the second resumes from the
+/// first's checkpoint), G_θ 3 steps on every fitted box, tracking and local BA on every detection, one retrain
+/// round. About 5 s a stage on 2 cores.
 const CONFIG: &str = r#"
 gt_fraction = 0.0
 
@@ -49,8 +52,8 @@ learning_rate = 1e-3
 warmup_steps = 2
 
 [detector.data]
-train_sequences = ["0000", "0001", "0002"]
-val_sequences = ["0003"]
+train_sequences = ["0000", "0001"]
+val_sequences = ["0002"]
 train_frame_step = 2
 val_frame_step = 4
 batch_size = 8
@@ -66,6 +69,32 @@ write_unfiltered = true
 
 [pseudo.boxfit.agreement]
 silhouette_scale = [0.966, 0.936]
+
+[gba]
+min_complete_objects = 1
+samples_per_object = 2
+epochs = 2
+max_steps = 6
+
+# Every fitted box counts as complete (30 small frames see no car from 30° of directions), so that G_θ trains.
+[pseudo.boxfit.completeness]
+min_view_span_deg = 0.0
+min_points = 0
+min_extent_fraction = 0.0
+min_agreement = 0.0
+
+# The 8-step detector scores low: keep its detections, so that 3D tracking and local BA run.
+[lba.decode]
+score_threshold = 0.02
+
+[lba.refine]
+min_score = 0.0
+
+[retrain.decode]
+score_threshold = 0.02
+
+[retrain.refine]
+min_score = 0.0
 "#;
 
 /// A scratch folder with the dataset and the config.
@@ -73,7 +102,7 @@ fn setup(name: &str) -> (PathBuf, PathBuf, PathBuf) {
     let dir = std::env::temp_dir().join(format!("ba2det-train-killed-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let data = dir.join("data");
-    ba2det_data::synth::render_and_open(&data, 1, 4, 16, 0.25).unwrap();
+    ba2det_data::synth::render_and_open(&data, 1, 3, 30, 0.5).unwrap();
     let config = dir.join("run.toml");
     std::fs::write(&config, CONFIG).unwrap();
     (dir, data, config)

@@ -20,8 +20,9 @@ use std::time::{Duration, Instant};
 
 /// JSON keys removed before comparing: they say how long an invocation took or what it found already done,
 /// which an interrupted and resumed run reports differently by design. A key matches when it equals one of
-/// these or ends with `_` and one of them (`relabel_seconds`, `sequences_reused`).
-pub const INVOCATION_KEYS: [&str; 6] = [
+/// these or ends with `_` and one of them (`relabel_seconds`, `sequences_reused`, `tracking_s`).
+pub const INVOCATION_KEYS: [&str; 7] = [
+    "s",
     "seconds",
     "per_second",
     "reused",
@@ -164,8 +165,9 @@ pub fn run_to_end(what: &str, command: &mut Command) -> Duration {
     start.elapsed()
 }
 
-/// Starts `command()` `kills` times and kills each (SIGKILL) after a random fraction (5–90 %) of `duration`,
-/// then runs `command()` to the end. Returns how many were still running when killed.
+/// Starts `command()` `kills` times and kills each (SIGKILL) after a random fraction (5–60 %: the kill runs
+/// use 2 threads, the uninterrupted run that measured `duration` 1) of `duration`, then runs `command()` to the
+/// end. Panics when no start was still running at its kill (the test would show nothing).
 pub fn kill_and_rerun(
     what: &str,
     seed: u64,
@@ -175,7 +177,7 @@ pub fn kill_and_rerun(
 ) -> usize {
     let mut killed = 0;
     for i in 0..kills {
-        let fraction = 0.05 + 0.85 * uniform(seed, i as u64);
+        let fraction = 0.05 + 0.55 * uniform(seed, i as u64);
         let mut child = command().spawn().unwrap();
         std::thread::sleep(duration.mul_f64(fraction));
         if child.try_wait().unwrap().is_none() {
@@ -185,6 +187,10 @@ pub fn kill_and_rerun(
         child.wait().unwrap();
         eprintln!("seed {seed}: {what}: start {i} killed after {fraction:.2} of {duration:?}");
     }
+    assert!(
+        killed > 0,
+        "seed {seed}: {what}: every start had finished before its kill"
+    );
     run_to_end(what, &mut command());
     killed
 }

@@ -226,7 +226,10 @@ mod tests {
         let mut accepted = Vec::new();
         for path in &paths {
             // Skip a map keyed by class itself: a new key there is a new class, not a typo.
-            if path.last().is_some_and(|k| k == "priors" || k == "radius_by_class") {
+            if path
+                .last()
+                .is_some_and(|k| k == "priors" || k == "radius_by_class")
+            {
                 continue;
             }
             let mut edited = document.clone();
@@ -248,7 +251,10 @@ mod tests {
                 }
             }
         }
-        assert!(accepted.is_empty(), "sections that accept an unknown key: {accepted:?}");
+        assert!(
+            accepted.is_empty(),
+            "sections that accept an unknown key: {accepted:?}"
+        );
         assert!(paths.len() > 30, "only {} sections: {paths:?}", paths.len());
     }
 

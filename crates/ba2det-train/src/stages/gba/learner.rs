@@ -154,6 +154,9 @@ pub fn train_learner(
     let start = Instant::now();
     let model_config = learner_config(config, prior);
     let train_device = device.clone().autodiff();
+    // Seeded so that two runs (a killed one run again included) start from the same weights: the backend's
+    // initialiser draws from its own, otherwise unseeded, generator.
+    train_device.seed(config.seed);
     let mut model = model_config.init(&train_device);
     let mut optim = AdamWConfig::new()
         .with_weight_decay(config.weight_decay as f32)

@@ -43,9 +43,9 @@ pub(crate) fn reconstruction_inputs(input: &SequenceInput, sfm: &SfmConfig) -> R
     });
     fingerprint.json(&poses)?;
     for path in &input.image_paths {
-        fingerprint
-            .bytes(path.as_os_str().as_encoded_bytes())
-            .file(path)?;
+        // The file name, not the path: a dataset moved or copied elsewhere keeps its reconstructions.
+        let name = path.file_name().unwrap_or(path.as_os_str());
+        fingerprint.bytes(name.as_encoded_bytes()).file(path)?;
     }
     Ok(fingerprint.hex())
 }
