@@ -36,7 +36,8 @@ pub struct Args {
     /// Folder layout of both label sets.
     #[arg(long, value_enum, default_value_t = LayoutArg::Tracking)]
     pub layout: LayoutArg,
-    /// Score only this class (KITTI spelling: Car, Pedestrian, Cyclist, …); default: Car, Pedestrian and
+    /// Score only this class (KITTI spelling: Car, Pedestrian, Cyclist, …, or an open-set name such as Object or
+    /// Bus; IoU threshold 0.7 for vehicles, 0.5 otherwise); default: Car, Pedestrian and
     /// Cyclist for KITTI, Car for the Waymo-style metrics.
     #[arg(long)]
     pub class: Option<String>,
@@ -64,7 +65,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     if let Some(name) = &args.class {
         let class = ObjectClass::parse(name).with_context(|| {
-            format!("unknown class {name:?} (known: Car, Van, Truck, Pedestrian, Person_sitting, Cyclist, Tram, Misc)")
+            format!(
+                "--class: {}",
+                ObjectClass::name_error(name).unwrap_or_else(|| format!("{name:?} is no class name"))
+            )
         })?;
         anyhow::ensure!(
             class != ObjectClass::DontCare,

@@ -39,7 +39,8 @@ pub struct Args {
     /// The dataset folder to create (must not exist), or a KITTI raw drive folder to write the boxes of.
     #[arg(long)]
     pub out: PathBuf,
-    /// MOT: the KITTI class of every box (default Car). COCO: import only this class.
+    /// MOT: the class of every box (default Car; a KITTI class or any open-set name, e.g. Object for
+    /// class-agnostic boxes). COCO: import only this class (categories outside KITTI's keep their own name).
     #[arg(long)]
     pub class: Option<String>,
 }
@@ -56,8 +57,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let class = match &args.class {
         Some(name) => Some(ba2det_data::import::class_of_category(name).with_context(|| {
-            let known: Vec<&str> = ObjectClass::ALL.iter().map(|c| c.as_str()).collect();
-            format!("--class {name:?} is no KITTI class ({})", known.join(", "))
+            format!(
+                "--class: {}",
+                ObjectClass::name_error(name).unwrap_or_else(|| format!("{name:?} is no class name"))
+            )
         })?),
         None => None,
     };

@@ -14,6 +14,11 @@
 //! `--rendered-only` skips the reconstruction-level measurement; `--scene traffic-jam` renders dense stop-and-go
 //! queues instead of the urban street, `--no-poses` deletes the rendered ego poses so that the stage estimates
 //! them (monocular SfM, scale from the camera height).
+//! Classes: `--class NAME` (repeatable; default Car) scores each named class of the rendered labels on its own
+//! (the generator labels `Car`, `Van` and `Truck`); `--estimate NAME` (repeatable) sets that class's prior to
+//! `"estimate"` and prints the estimate beside the hidden ground truth's sizes; `--gba-class NAME` picks G_θ's
+//! class; `--class-agnostic` relabels every rendered 2D box `Object` (the open-set case: one class, its prior
+//! estimated) and scores `Object` labels against all vehicles.
 //! Two measurements per seed:
 //! 1. **rendered** (end to end): `ba2det_data::synth` renders S sequences, the `gba` stage reconstructs them
 //!    (dataset poses held fixed, or estimated with `--no-poses`), clusters, fits, trains G_θ on their complete objects and completes the rest;
@@ -96,6 +101,62 @@ struct Args {
     /// Switches the ground-contact candidates off (`[pseudo.contact] enabled = false`).
     #[arg(long)]
     no_contact: bool,
+    /// Classes scored, each on its own (repeatable; none: Car).
+    #[arg(long = "class")]
+    classes: Vec<String>,
+    /// Classes whose size prior is estimated from their complete fits (repeatable).
+    #[arg(long = "estimate")]
+    estimate: Vec<String>,
+    /// G_θ's class (`GbaConfig::class`).
+    #[arg(long)]
+    gba_class: Option<String>,
+    /// Relabels every rendered 2D box (and its hidden GT) `Object`: class-agnostic boxes with an estimated
+    /// prior, scored against all vehicles.
+    #[arg(long)]
+    class_agnostic: bool,
+}
+
+/// The class name every box gets with `--class-agnostic`.
+const AGNOSTIC: &str = "Object";
+
+/// Rewrites the `type` column of every label file of `data` to [`AGNOSTIC`] (DontCare kept).
+fn relabel_class_agnostic(data: &Path) -> Result<(), Error> {
+    for entry in std::fs::read_dir(data.join("label_02"))? {
+        let path = entry?.path();
+        let text = std::fs::read_to_string(&path)?;
+        let lines: Vec<String> = text
+            .lines()
+            .map(|line| {
+                let mut fields: Vec<&str> = line.split(' ').collect();
+                if fields.len() > 2 && fields[2] != "DontCare" {
+                    fields[2] = AGNOSTIC;
+                }
+                fields.join(" ")
+            })
+            .collect();
+        std::fs::write(&path, lines.join("\n") + "\n")?;
+    }
+    Ok(())
+}
+
+/// Median height, width and length of the distinct GT objects of `class` (one size per track).
+fn gt_sizes(data: &Path, names: &[String], class: &str) -> Result<(usize, [f64; 3]), Error> {
+    let dataset = TrackingDataset::open(data)?;
+    let mut sizes: std::collections::BTreeMap<(String, i64), [f64; 3]> = Default::default();
+    for name in names {
+        for l in dataset.load_sequence(name)?.labels {
+            if l.object.class.as_str() == class && l.object.has_3d() {
+                let d = l.object.dimensions;
+                sizes.insert((name.clone(), l.track_id), [d.height, d.width, d.length]);
+            }
+        }
+    }
+    let median = |k: usize| {
+        let mut v: Vec<f64> = sizes.values().map(|s| s[k]).collect();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    Ok((sizes.len(), [median(0), median(1), median(2)]))
 }
 
 type Error = Box<dyn std::error::Error>;
@@ -103,6 +164,7 @@ type Error = Box<dyn std::error::Error>;
 fn quality(
     data: &Path,
     names: &[String],
+    class: &str,
     labels: &dyn Fn(&str) -> Result<Vec<TrackedObject>, Error>,
 ) -> Result<(f64, f64, usize, usize), Error> {
     let dataset = TrackingDataset::open(data)?;
@@ -131,6 +193,7 @@ fn quality(
         error_match_iou: 0.5,
         max_distance: Some(50.0),
         motion: MotionFilter::Static,
+        class: ba2det_data::kitti::ObjectClass::parse(class).ok_or_else(|| format!("--class {class:?}"))?,
         ..PseudoLabelConfig::default()
     };
     let q = pseudo_label_quality(&gt, &pred, &eval, |_| true);
@@ -157,6 +220,9 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
             std::fs::remove_dir_all(&data)?;
         }
         generate_dataset(&synth, &data, &mut |_| {})?;
+        if args.class_agnostic {
+            relabel_class_agnostic(&data)?;
+        }
     }
     if args.no_poses {
         let poses = data.join("poses");
@@ -199,6 +265,27 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     if args.no_refine_learned {
         config.gba.refine_learned = false;
     }
+    let mut classes = args.classes.clone();
+    let mut estimate = args.estimate.clone();
+    if args.class_agnostic {
+        classes = vec![AGNOSTIC.to_string()];
+        estimate.push(AGNOSTIC.to_string());
+        config.gba.class = AGNOSTIC.to_string();
+    }
+    if classes.is_empty() {
+        classes = vec!["Car".to_string()];
+    }
+    for class in &estimate {
+        config
+            .pseudo
+            .boxfit
+            .priors
+            .insert(class.clone(), ba2det_geom::boxfit::PriorSetting::Estimate);
+    }
+    if let Some(class) = &args.gba_class {
+        config.gba.class = class.clone();
+    }
+    config.validate()?;
     let options = StageOptions {
         fresh: !args.reuse,
         ..StageOptions::default()
@@ -212,26 +299,36 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     let from_set = |set: PathBuf| {
         move |name: &str| -> Result<Vec<TrackedObject>, Error> { Ok(read_label_set(&set, name)?.0) }
     };
-    let boxfit = quality(&data, &names, &from_set(layout.boxfit_labels()))?;
-    let learned = quality(&data, &names, &from_set(layout.gba_labels()))?;
+    for e in &summary.priors {
+        let (n, truth) = gt_sizes(&data, &names, &e.class)?;
+        let m = &e.prior.mean;
+        println!(
+            "  prior of {}: estimated h × w × l {:.2} × {:.2} × {:.2} m from {} fits; hidden GT median {:.2} × {:.2} × \
+             {:.2} m over {n} objects",
+            e.class, m.height, m.width, m.length, e.objects, truth[0], truth[1], truth[2]
+        );
+    }
+    // The box fit as the stage ran it: its resolved config (estimated priors in place).
+    let resolved = Ba2detConfig::from_toml_file(&layout.config_file())?;
     let fitted_config = PseudoConfig {
         incomplete: IncompletePolicy::FittedBox,
-        ..config.pseudo.clone()
+        ..resolved.pseudo.clone()
     };
     let dataset = TrackingDataset::open(&data)?;
-    let all_fitted = quality(
-        &data,
-        &names,
-        &|name: &str| -> Result<Vec<TrackedObject>, Error> {
-            let recon_path = layout.reconstruction_file(name);
-            if !recon_path.is_file() {
-                return Ok(Vec::new());
-            }
+    let mut fitted_cache: std::collections::BTreeMap<String, Vec<TrackedObject>> = Default::default();
+    for name in &names {
+        let recon_path = layout.reconstruction_file(name);
+        let labels = if recon_path.is_file() {
             let recon: Reconstruction = ba2det_data::io::read_json(&recon_path)?;
             let frames = frame_labels(&dataset.load_sequence(name)?);
-            Ok(pseudo_label(name, &recon, &frames, &fitted_config)?.labels)
-        },
-    )?;
+            pseudo_label(name, &recon, &frames, &fitted_config)?.labels
+        } else {
+            Vec::new()
+        };
+        fitted_cache.insert(name.clone(), labels);
+    }
+    let all_fitted_labels =
+        |name: &str| -> Result<Vec<TrackedObject>, Error> { Ok(fitted_cache.get(name).cloned().unwrap_or_default()) };
     let gt = ba2det_eval::labels::read_ground_truth(&data, &names)?;
     let scoring = ba2det_eval::labels::LabelScoring {
         max_distance: 50.0,
@@ -242,14 +339,21 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         "  RUN/pseudo, all cars ≤ 50 m: recall {:.3} (static {:.3}, moving {:.3}) at precision {:.3} ({} labels, {} GT)",
         all.recall, all.recall_static, all.recall_moving, all.precision, all.labels, all.gt
     );
-    for (what, (recall, precision, n, gt)) in [
-        ("box fit only (complete)", boxfit),
-        ("box fit + G_θ", learned),
-        ("all fitted (prior-completed)", all_fitted),
-    ] {
-        println!(
-            "  {what:<30} recall {recall:.3}  precision {precision:.3}  ({n} 3D lines vs {gt} static GT lines ≤ 50 m)"
-        );
+    for class in &classes {
+        let boxfit = quality(&data, &names, class, &from_set(layout.boxfit_labels()))?;
+        let learned = quality(&data, &names, class, &from_set(layout.gba_labels()))?;
+        let all_fitted = quality(&data, &names, class, &all_fitted_labels)?;
+        let gba = if *class == resolved.gba.class { "box fit + G_θ" } else { "box fit + contacts" };
+        for (what, (recall, precision, n, gt)) in [
+            ("box fit only (complete)", boxfit),
+            (gba, learned),
+            ("all fitted (prior-completed)", all_fitted),
+        ] {
+            println!(
+                "  {class:<7} {what:<30} recall {recall:.3}  precision {precision:.3}  ({n} 3D lines vs {gt} static GT \
+                 lines ≤ 50 m)"
+            );
+        }
     }
     Ok(())
 }
@@ -301,7 +405,7 @@ fn reconstruction_level(seed: u64, sequences: usize) -> Result<(), Error> {
         .map(|k| scene(seed * 100 + k).map(|(_, s)| s))
         .collect::<Result<_, _>>()?;
     let objects = complete_objects(&train, &config.class);
-    let prior = pseudo.boxfit.priors[&config.class];
+    let prior = *pseudo.boxfit.prior(&config.class).unwrap();
     let device = ba2det_train::default_device();
     let (model, model_config, report) =
         train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false)?;

@@ -349,12 +349,14 @@ pub fn train_detector(
                     device,
                 )
             })?;
-            let m = score(val.items(), &predictions, config.validation.max_distance);
+            let classes = crate::validation::detector_classes(&config.model);
+            let m = score(val.items(), &predictions, config.validation.max_distance, &classes);
             bar.suspend(|| {
                 tracing::info!(
-                    "epoch {epoch}: LET-AP@0.5 {:.3}, 3D AP@0.5 {:.3} (cars within {} m; {} GT, {} predictions)",
+                    "epoch {epoch}: LET-AP@0.5 {:.3}, 3D AP@0.5 {:.3} ({} within {} m; {} GT, {} predictions)",
                     m.let_ap,
                     m.ap3d_05,
+                    classes.iter().map(|c| c.as_str()).collect::<Vec<_>>().join(", "),
                     config.validation.max_distance,
                     m.gt_objects,
                     m.predictions

@@ -14,9 +14,9 @@ use crate::dataset::DetectionItem;
 /// The validation figures of one epoch (fractions in [0, 1]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ValidationMetrics {
-    /// Waymo-style LET-AP at LET-IoU 0.5, cars.
+    /// Waymo-style LET-AP at LET-IoU 0.5, the mean over the detector's classes.
     pub let_ap: f64,
-    /// Waymo-style 3D AP at IoU 0.5, cars.
+    /// Waymo-style 3D AP at IoU 0.5, the mean over the detector's classes.
     pub ap3d_05: f64,
     /// Frames scored.
     pub frames: usize,
@@ -54,6 +54,16 @@ pub fn detections_to_scored(
                 heatmap_score: d.heatmap_score,
             })
         })
+        .collect()
+}
+
+/// The classes of a detector config as [`ObjectClass`]es (names that are no class name are left out; the stage
+/// configs refuse them).
+pub fn detector_classes(model: &DetectorConfig) -> Vec<ObjectClass> {
+    model
+        .classes
+        .iter()
+        .filter_map(|c| ObjectClass::parse(&c.name))
         .collect()
 }
 
@@ -119,12 +129,13 @@ pub fn predict_items_scored(
     Ok(out)
 }
 
-/// Scores predictions against the items' labels with every `ba2det-eval` metric: cars within `max_distance`
-/// metres.
+/// Scores predictions against the items' labels with every `ba2det-eval` metric: objects of `classes` within
+/// `max_distance` metres.
 pub fn evaluate_items(
     items: &[DetectionItem],
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
+    classes: &[ObjectClass],
 ) -> EvalReport {
     let mut gt: Frames<GtObject> = Frames::new();
     let mut pred: Frames<KittiObject> = Frames::new();
@@ -136,31 +147,35 @@ pub fn evaluate_items(
         );
         pred.insert(key, p.clone());
     }
-    let config = EvalConfig {
+    let mut config = EvalConfig {
         max_distance: Some(max_distance),
-        ..EvalConfig::default().for_class(ObjectClass::Car)
+        ..EvalConfig::default()
     };
+    config.kitti.classes = classes.to_vec();
+    config.waymo.classes = classes.to_vec();
     evaluate(&gt, &pred, &config)
 }
 
-/// Scores predictions against the items' labels: cars within `max_distance` metres.
+/// Scores predictions against the items' labels: objects of `classes` (the detector's, [`detector_classes`])
+/// within `max_distance` metres, each AP the mean over the classes.
 pub fn score(
     items: &[DetectionItem],
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
+    classes: &[ObjectClass],
 ) -> ValidationMetrics {
-    let report = evaluate_items(items, predictions, max_distance);
+    let report = evaluate_items(items, predictions, max_distance, classes);
     let find = |matching: WaymoMatch| {
-        report
-            .waymo
-            .results
+        let per_class: Vec<f64> = classes
             .iter()
-            .find(|r| {
-                r.matching == matching
-                    && (r.iou_threshold - 0.5).abs() < 1e-9
-                    && r.breakdown == ba2det_eval::Breakdown::All
+            .map(|class| {
+                report
+                    .waymo
+                    .get(class, matching, 0.5, &ba2det_eval::Breakdown::All)
+                    .map_or(0.0, |r| r.ap.max(0.0))
             })
-            .map_or(0.0, |r| r.ap.max(0.0))
+            .collect();
+        per_class.iter().sum::<f64>() / per_class.len().max(1) as f64
     };
     ValidationMetrics {
         let_ap: find(WaymoMatch::Let),

@@ -56,14 +56,17 @@ struct CocoCategory {
 pub struct CocoBoxes {
     /// The boxes, in annotation order, with frame indices into the image folder.
     pub boxes: Vec<ImportedBox>,
-    /// Annotations whose category maps to no KITTI class, by category name.
+    /// Annotations whose category name makes no class name ([`class_of_category`]), by category name.
     pub skipped: Vec<(String, usize)>,
 }
 
-/// The KITTI class of a category name (case-insensitive; `person` and `bicycle` are COCO's names).
+/// The class of a category name: KITTI's classes case-insensitively (`person` and `bicycle` are COCO's names),
+/// any other name as an open-set class ([`ObjectClass::Other`]) with its first letter upper-cased and runs of
+/// other characters than letters, digits and `-` made one `_` (`traffic light` → `Traffic_light`); `None` for a
+/// name that starts with no letter.
 pub fn class_of_category(name: &str) -> Option<ObjectClass> {
     let lower = name.trim().to_ascii_lowercase();
-    match lower.as_str() {
+    let kitti = match lower.as_str() {
         "person" | "pedestrian" => Some(ObjectClass::Pedestrian),
         "bicycle" | "cyclist" => Some(ObjectClass::Cyclist),
         "person_sitting" => Some(ObjectClass::PersonSitting),
@@ -72,7 +75,18 @@ pub fn class_of_category(name: &str) -> Option<ObjectClass> {
             .iter()
             .find(|c| c.as_str().eq_ignore_ascii_case(&lower))
             .cloned(),
-    }
+    };
+    kitti.or_else(|| {
+        let words: Vec<&str> = name
+            .trim()
+            .split(|c: char| !(c.is_ascii_alphanumeric() || c == '-'))
+            .filter(|w| !w.is_empty())
+            .collect();
+        let joined = words.join("_");
+        let mut chars = joined.chars();
+        let first = chars.next()?.to_ascii_uppercase();
+        ObjectClass::parse(&format!("{first}{}", chars.as_str()))
+    })
 }
 
 /// Reads a COCO file; `frames` are the file names of the image folder in frame order.
@@ -274,7 +288,7 @@ mod tests {
     #[test]
     fn coco_annotations_become_boxes_on_their_frames_with_kitti_classes() {
         let out = parse_coco(COCO, Path::new("c.json"), &frames()).unwrap();
-        assert_eq!(out.boxes.len(), 2);
+        assert_eq!(out.boxes.len(), 3);
         let a = &out.boxes[0];
         assert_eq!(
             (a.frame, a.track_id, a.class.clone(), a.line),
@@ -286,7 +300,9 @@ mod tests {
             (b.frame, b.track_id, b.class.clone()),
             (1, -1, Some(ObjectClass::Pedestrian))
         );
-        assert_eq!(out.skipped, vec![("dog".to_owned(), 1)]);
+        // A category outside KITTI's classes is an open-set class.
+        assert_eq!(out.boxes[2].class, Some(ObjectClass::Other("Dog".into())));
+        assert!(out.skipped.is_empty(), "{:?}", out.skipped);
     }
 
     #[test]
@@ -332,6 +348,12 @@ mod tests {
         assert_eq!(class_of_category("Car"), Some(ObjectClass::Car));
         assert_eq!(class_of_category("truck"), Some(ObjectClass::Truck));
         assert_eq!(class_of_category("bicycle"), Some(ObjectClass::Cyclist));
-        assert_eq!(class_of_category("traffic light"), None);
+        assert_eq!(
+            class_of_category(" traffic light "),
+            Some(ObjectClass::Other("Traffic_light".into()))
+        );
+        assert_eq!(class_of_category("e-scooter"), Some(ObjectClass::Other("E-scooter".into())));
+        assert_eq!(class_of_category("3d thing"), None);
+        assert_eq!(class_of_category("  "), None);
     }
 }

@@ -757,7 +757,7 @@ pub(crate) mod tests {
         let dir = tempfile::tempdir().unwrap();
         write_tiny_layout(dir.path());
         let path = dir.path().join("label_02/0007.txt");
-        let text = std::fs::read_to_string(&path).unwrap().replacen("Car", "Kar", 2);
+        let text = std::fs::read_to_string(&path).unwrap().replacen("Car", "car", 2);
         std::fs::write(&path, text).unwrap();
         let err = TrackingDataset::open(dir.path())
             .unwrap()

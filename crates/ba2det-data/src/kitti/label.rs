@@ -38,8 +38,12 @@ pub const OBJECT_COLUMNS: [&str; 16] = [
 /// Number of fields of an object label line without the optional score.
 pub const OBJECT_FIELDS: usize = 15;
 
-/// Object class as written in the `type` column.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+/// Object class as written in the `type` column: KITTI's classes, or any other name (the open set).
+///
+/// A class name outside KITTI's list ([`ObjectClass::Other`]) is one word: an ASCII upper-case letter, then
+/// letters, digits, `_` or `-` (`Object`, `Bus`, `Traffic_cone`). The upper-case start keeps KITTI's spelling
+/// and catches `car` for `Car`. In JSON and TOML a class is its label-file string.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ObjectClass {
     /// `Car`.
     Car,
@@ -59,10 +63,12 @@ pub enum ObjectClass {
     Misc,
     /// `DontCare`: a region whose objects are not labelled; detections there count neither way.
     DontCare,
+    /// Any other class, by its name (e.g. `Object` for class-agnostic 2D boxes); see [`ObjectClass::parse`].
+    Other(String),
 }
 
 impl ObjectClass {
-    /// Every class, in KITTI's order.
+    /// KITTI's classes, in KITTI's order (the open-set [`ObjectClass::Other`] is not among them).
     pub const ALL: [ObjectClass; 9] = [
         Self::Car,
         Self::Van,
@@ -76,7 +82,7 @@ impl ObjectClass {
     ];
 
     /// The string in the label file.
-    pub fn as_str(&self) -> &'static str {
+    pub fn as_str(&self) -> &str {
         match self {
             Self::Car => "Car",
             Self::Van => "Van",
@@ -87,11 +93,13 @@ impl ObjectClass {
             Self::Tram => "Tram",
             Self::Misc => "Misc",
             Self::DontCare => "DontCare",
+            Self::Other(name) => name,
         }
     }
 
-    /// Parses the label-file string (case-sensitive, as KITTI writes it; `Person` is accepted for
-    /// `Person_sitting` as in some KITTI tracking files).
+    /// Parses the label-file string: KITTI's names (case-sensitive, as KITTI writes them; `Person` is accepted
+    /// for `Person_sitting` as in some KITTI tracking files), or any other valid class name as
+    /// [`ObjectClass::Other`]; `None` for a string that is no class name ([`ObjectClass::name_error`] says why).
     pub fn parse(s: &str) -> Option<Self> {
         Some(match s {
             "Car" => Self::Car,
@@ -103,14 +111,55 @@ impl ObjectClass {
             "Tram" => Self::Tram,
             "Misc" => Self::Misc,
             "DontCare" => Self::DontCare,
+            _ if Self::name_error(s).is_none() => Self::Other(s.to_string()),
             _ => return None,
         })
+    }
+
+    /// Why `s` is no class name (`None` when it is one): the message quotes `s` and states the rule.
+    pub fn name_error(s: &str) -> Option<String> {
+        let mut chars = s.chars();
+        let starts_upper = chars.next().is_some_and(|c| c.is_ascii_uppercase());
+        let rest_ok = chars.all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if starts_upper && rest_ok {
+            return None;
+        }
+        let kitti: Vec<&str> = Self::ALL.iter().map(|c| c.as_str()).collect();
+        Some(format!(
+            "{s:?} is no class name: one of KITTI's ({}) or any other word that starts with an upper-case letter \
+             and holds only letters, digits, '_' and '-' (e.g. \"Object\")",
+            kitti.join(", ")
+        ))
+    }
+
+    /// Whether this is one of KITTI's classes (not [`ObjectClass::Other`]).
+    pub fn is_kitti(&self) -> bool {
+        !matches!(self, Self::Other(_))
     }
 }
 
 impl std::fmt::Display for ObjectClass {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.as_str())
+    }
+}
+
+impl Serialize for ObjectClass {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(self.as_str())
+    }
+}
+
+impl<'de> Deserialize<'de> for ObjectClass {
+    /// The label-file string; `PersonSitting` (how the derived format wrote it) is read too.
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(deserializer)?;
+        if s == "PersonSitting" {
+            return Ok(Self::PersonSitting);
+        }
+        Self::parse(&s).ok_or_else(|| {
+            serde::de::Error::custom(Self::name_error(&s).unwrap_or_else(|| format!("bad class {s:?}")))
+        })
     }
 }
 
@@ -235,7 +284,7 @@ impl KittiObject {
     ///
     /// # Errors
     /// [`DatasetError::Parse`] naming the column ([`OBJECT_COLUMNS`]) and the offending text: a missing field,
-    /// an extra field, an unknown class, a non-integer `occluded`, or a number that does not parse or is not
+    /// an extra field, a `type` that is no class name ([`ObjectClass::name_error`]), a non-integer `occluded`, or a number that does not parse or is not
     /// finite.
     pub fn parse_object_fields(
         fields: &[&str],
@@ -276,7 +325,7 @@ impl KittiObject {
                 path,
                 line,
                 OBJECT_COLUMNS[0],
-                format!("unknown class {:?} (known: Car, Van, Truck, Pedestrian, Person_sitting, Person, Cyclist, Tram, Misc, DontCare)", fields[0]),
+                ObjectClass::name_error(fields[0]).unwrap_or_else(|| format!("bad class {:?}", fields[0])),
             )
         })?;
         let number = |i: usize| parse_finite(fields[i], path, line, OBJECT_COLUMNS[i]);
@@ -386,5 +435,45 @@ impl TrackedObject {
             track_id,
             object,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn class_names_outside_kitti_parse_as_open_set_classes_and_round_trip() {
+        for name in ["Object", "Bus", "Traffic_cone", "E-scooter", "X2"] {
+            let class = ObjectClass::parse(name).unwrap();
+            assert_eq!(class, ObjectClass::Other(name.to_string()));
+            assert!(!class.is_kitti());
+            assert_eq!(class.as_str(), name);
+            let json = serde_json::to_string(&class).unwrap();
+            assert_eq!(json, format!("{name:?}"));
+            assert_eq!(serde_json::from_str::<ObjectClass>(&json).unwrap(), class);
+        }
+        for class in ObjectClass::ALL {
+            assert!(class.is_kitti());
+            assert_eq!(ObjectClass::parse(class.as_str()), Some(class.clone()));
+            let json = serde_json::to_string(&class).unwrap();
+            assert_eq!(serde_json::from_str::<ObjectClass>(&json).unwrap(), class);
+        }
+        // The derived format wrote `PersonSitting`; it still reads.
+        assert_eq!(
+            serde_json::from_str::<ObjectClass>("\"PersonSitting\"").unwrap(),
+            ObjectClass::PersonSitting
+        );
+    }
+
+    #[test]
+    fn strings_that_are_no_class_name_are_refused_with_the_rule() {
+        for bad in ["car", "", "3d", "Big car", "Car!", "_Car"] {
+            assert_eq!(ObjectClass::parse(bad), None, "{bad:?}");
+            let reason = ObjectClass::name_error(bad).unwrap();
+            assert!(reason.contains(&format!("{bad:?}")) && reason.contains("upper-case"), "{reason}");
+        }
+        let err = serde_json::from_str::<ObjectClass>("\"van\"").unwrap_err().to_string();
+        assert!(err.contains("\"van\" is no class name"), "{err}");
     }
 }

@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use super::agreement::{AgreementConfig, RefineConfig};
+use super::prior::{PriorEstimateConfig, PriorSetting};
 use crate::Dimensions;
 
 /// How the bird's-eye-view rectangle is chosen among the orientations searched.
@@ -34,8 +35,9 @@ pub struct ClassPrior {
     pub max: Dimensions,
 }
 
-/// Size priors by class (KITTI `type` string).
-pub type ClassPriors = BTreeMap<String, ClassPrior>;
+/// Size priors by class name (the label files' `type` string: KITTI's classes or any other), each given or to be
+/// estimated ([`PriorSetting`]).
+pub type ClassPriors = BTreeMap<String, PriorSetting>;
 
 /// When a cluster counts as complete: its extent observed rather than guessed.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -110,14 +112,34 @@ pub struct BoxFitConfig {
     pub closeness_floor: f64,
     /// The box top is at this quantile of the points' heights from the top, fraction.
     pub top_quantile: f64,
-    /// Size priors per class; classes not listed get no 3D box.
+    /// Size priors per class name, any name: sizes, or `"estimate"` for a prior estimated from the class's
+    /// complete fits ([`super::prior`]; the `gba` stage estimates it before box fitting). Classes not listed, and
+    /// estimated ones not estimated yet, get no 3D box.
     pub priors: ClassPriors,
+    /// How `"estimate"` priors are estimated.
+    pub prior_estimate: PriorEstimateConfig,
     /// Completeness criterion.
     pub completeness: CompletenessConfig,
     /// How a 3D box is compared with the object's 2D boxes.
     pub agreement: AgreementConfig,
     /// Moving the side faces to where the 2D boxes put them.
     pub refine: RefineConfig,
+}
+
+impl BoxFitConfig {
+    /// The sizes of `class`'s prior: `None` when the class has none, or one still to be estimated.
+    pub fn prior(&self, class: &str) -> Option<&ClassPrior> {
+        self.priors.get(class).and_then(PriorSetting::sizes)
+    }
+
+    /// The classes whose prior is to be estimated, in name order.
+    pub fn estimated_classes(&self) -> Vec<&str> {
+        self.priors
+            .iter()
+            .filter(|(_, p)| **p == PriorSetting::Estimate)
+            .map(|(c, _)| c.as_str())
+            .collect()
+    }
 }
 
 impl Default for BoxFitConfig {
@@ -147,7 +169,7 @@ impl Default for BoxFitConfig {
             ),
         ]
         .into_iter()
-        .map(|(c, p)| (c.to_string(), p))
+        .map(|(c, p)| (c.to_string(), PriorSetting::Given(p)))
         .collect();
         Self {
             criterion: RectangleCriterion::Closeness,
@@ -156,6 +178,7 @@ impl Default for BoxFitConfig {
             closeness_floor: 0.1,
             top_quantile: 0.03,
             priors,
+            prior_estimate: PriorEstimateConfig::default(),
             completeness: CompletenessConfig::default(),
             agreement: AgreementConfig::default(),
             refine: RefineConfig::default(),

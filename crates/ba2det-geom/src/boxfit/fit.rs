@@ -214,7 +214,7 @@ pub fn fit_objects(
             if object.outcome != ClusterOutcome::Object {
                 return None;
             }
-            let prior = config.priors.get(&object.class)?;
+            let prior = config.prior(&object.class)?;
             let points: Vec<Point3<f64>> = object
                 .points
                 .iter()
@@ -346,7 +346,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn car_prior() -> ClassPrior {
-        BoxFitConfig::default().priors["Car"]
+        *BoxFitConfig::default().prior("Car").unwrap()
     }
 
     fn ground() -> Plane {

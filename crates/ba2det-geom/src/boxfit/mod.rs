@@ -9,15 +9,18 @@
 //!                                     └──────────┘
 //! ```
 //!
-//! Split into the rectangle search ([`rectangle`]), the box fit ([`fit`]), its settings ([`config`]) and the
-//! agreement of a 3D box with the object's 2D boxes ([`agreement`]).
+//! Split into the rectangle search ([`rectangle`]), the box fit ([`fit`]), its settings ([`config`]), the class
+//! priors as configured and their estimate from complete fits ([`prior`]) and the agreement of a 3D box with the
+//! object's 2D boxes ([`agreement`]).
 
 pub mod agreement;
 pub mod config;
 pub mod fit;
+pub mod prior;
 pub mod rectangle;
 
 pub use agreement::{AgreementConfig, BoxAgreement, RefineConfig, box_agreement, refine_to_boxes};
 pub use config::{BoxFitConfig, ClassPrior, ClassPriors, CompletenessConfig, RectangleCriterion};
 pub use fit::{FittedBox, fit_box, fit_objects, refine_with_prior};
+pub use prior::{ESTIMATE, PriorEstimateConfig, PriorSetting, estimate_prior};
 pub use rectangle::{BevRectangle, fit_rectangle};

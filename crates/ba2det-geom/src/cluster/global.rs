@@ -274,7 +274,7 @@ fn plausibility(
         })
         .collect();
     let (Some(prior), Some(rectangle)) = (
-        priors.get(class),
+        priors.get(class).and_then(crate::boxfit::PriorSetting::sizes),
         fit_rectangle(&bev, RectangleCriterion::MinArea, 1.0, 0.0, 0.0),
     ) else {
         return ClusterOutcome::Object;

@@ -7,7 +7,7 @@ use crate::pose::{CameraFromWorld, angle_distance, angle_distance_mod_pi};
 use crate::{Box3d, Dimensions, PinholeCamera, Plane, ReconstructedFrame, Reconstruction, ScaleSource};
 
 fn car_prior() -> ClassPrior {
-    BoxFitConfig::default().priors["Car"]
+    *BoxFitConfig::default().prior("Car").unwrap()
 }
 
 /// A camera 1.65 m above a flat road (y = 1.65, y down), driving along +z at `speed` m/frame with a slight yaw

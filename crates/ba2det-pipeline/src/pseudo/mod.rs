@@ -8,13 +8,16 @@
 //!   rejected, point count, view span, the yaw-modulo-π flag and the world box;
 //! - `bev/SSSS.png`: points, clusters, fitted boxes and (for the picture only) the dataset's 3D boxes.
 //!
-//! Split into settings ([`config`]), the stage itself ([`run`]) and the picture ([`picture`]).
+//! Split into settings ([`config`]), the stage itself ([`run`]), size priors estimated from complete objects
+//! ([`estimate`]) and the picture ([`picture`]).
 
 pub mod config;
+pub mod estimate;
 pub mod picture;
 pub mod run;
 
 pub use config::{IncompletePolicy, PseudoConfig};
+pub use estimate::{PriorEstimate, PriorEstimator};
 pub use picture::draw_bev;
 pub use run::{
     ContactVerdict, FrameLabels, ObjectProvenance, Provenance, PseudoLabels, PseudoOutputs,

@@ -218,7 +218,7 @@ pub fn pseudo_label(
         .iter()
         .zip(&fits)
         .map(|(object, fit)| {
-            let prior = config.boxfit.priors.get(&object.class)?;
+            let prior = config.boxfit.prior(&object.class)?;
             let wanted = config.contact.enabled && !fit.as_ref().is_some_and(|f| f.complete);
             wanted.then(|| {
                 let observations: Vec<ContactObservation> = object

@@ -191,3 +191,113 @@ fn the_config_file_holds_the_defaults() {
     let config: PseudoConfig = toml::from_str(&text).unwrap();
     assert_eq!(config, PseudoConfig::default());
 }
+
+/// The scene's 2D labels with every object of odd track id relabelled `class` (the rest stay cars).
+fn frames_with_second_class(scene: &SyntheticScene, class: &str) -> Vec<FrameLabels> {
+    let mut frames = frames_of(scene, false);
+    for f in &mut frames {
+        for l in &mut f.labels {
+            if l.track_id % 2 == 1 {
+                l.object.class = ObjectClass::parse(class).unwrap();
+            }
+        }
+    }
+    frames
+}
+
+#[test]
+fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxes() {
+    use ba2det_geom::boxfit::PriorSetting;
+    let mut config = PseudoConfig::default();
+    config.boxfit.priors.insert("Bus".into(), PriorSetting::Estimate);
+    let scenes: Vec<SyntheticScene> = [31, 32, 33]
+        .iter()
+        .map(|&seed| {
+            SyntheticScene::generate(&SceneConfig {
+                seed,
+                ..SceneConfig::default()
+            })
+            .unwrap()
+        })
+        .collect();
+    // Before the estimate the class has no prior: 2D-only.
+    let before = pseudo_label("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"), &config)
+        .unwrap();
+    assert!(
+        before.labels.iter().all(|l| l.object.class.as_str() != "Bus" || !l.object.has_3d()),
+        "a class still to be estimated got 3D labels"
+    );
+
+    let mut estimator = PriorEstimator::new(&config).unwrap();
+    assert_eq!(estimator.classes(), vec!["Bus"]);
+    for (i, scene) in scenes.iter().enumerate() {
+        estimator
+            .add(&format!("{i:04}"), &scene.reconstruction, &frames_with_second_class(scene, "Bus"))
+            .unwrap();
+    }
+    let (resolved, estimates) = estimator.finish(&config).unwrap();
+    assert_eq!(estimates.len(), 1);
+    let estimate = &estimates[0];
+    // The hidden sizes of the relabelled (static) objects.
+    let truth: Vec<ba2det_geom::Dimensions> = scenes
+        .iter()
+        .flat_map(|s| s.objects.iter())
+        .filter(|o| o.track_id % 2 == 1 && !o.moving)
+        .map(|o| o.boxes_in_world[0].dimensions)
+        .collect();
+    let median = |get: fn(&ba2det_geom::Dimensions) -> f64| {
+        let mut v: Vec<f64> = truth.iter().map(get).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (m, p) = (&estimate.prior.mean, &estimate.prior);
+    println!("{estimate:?} vs hidden medians h {} w {} l {}", median(|d| d.height), median(|d| d.width), median(|d| d.length));
+    assert!(estimate.objects >= 8 && estimate.sequences >= 2, "{estimate:?}");
+    for (got, want, what) in [
+        (m.height, median(|d| d.height), "height"),
+        (m.width, median(|d| d.width), "width"),
+        (m.length, median(|d| d.length), "length"),
+    ] {
+        assert!((got - want).abs() <= 0.1 * want, "{what}: estimated {got:.2}, hidden median {want:.2}");
+    }
+    assert!(
+        p.min.length < m.length && m.length < p.max.length && p.max.length < 8.0,
+        "{p:?}"
+    );
+    // With the estimate in place the class gets complete boxes that match its hidden boxes.
+    let after = pseudo_label("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"), &resolved)
+        .unwrap();
+    let complete: Vec<_> = after
+        .provenance
+        .objects
+        .iter()
+        .filter(|r| r.class == "Bus" && r.provenance == Provenance::Complete)
+        .collect();
+    assert!(complete.len() >= 2, "{} complete Bus objects", complete.len());
+    let right = complete
+        .iter()
+        .filter(|r| {
+            scenes[0].objects.iter().any(|o| {
+                r.label_track_ids.contains(&o.track_id)
+                    && bev_iou(&r.box_in_world.unwrap(), &o.boxes_in_world[0]) >= 0.5
+            })
+        })
+        .count();
+    assert!(right as f64 >= 0.8 * complete.len() as f64, "{right} of {} right", complete.len());
+
+    // Too few complete fits: the error names the class, the count and the way out.
+    let mut strict = config.clone();
+    strict.boxfit.prior_estimate.min_objects = 10_000;
+    let mut estimator = PriorEstimator::new(&strict).unwrap();
+    estimator
+        .add("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"))
+        .unwrap();
+    let err = estimator.finish(&strict).unwrap_err().to_string();
+    assert!(
+        err.contains("pseudo.boxfit.priors.Bus")
+            && err.contains("at least 10000")
+            && err.contains("1 training videos")
+            && err.contains("min_objects"),
+        "{err}"
+    );
+}

@@ -49,7 +49,7 @@ pub fn detector_metrics(
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
 ) -> DetectorMetrics {
-    let report = evaluate_items(items, predictions, max_distance);
+    let report = evaluate_items(items, predictions, max_distance, &[ObjectClass::Car]);
     let waymo = |matching| {
         report
             .waymo

@@ -105,6 +105,7 @@ impl Ba2detConfig {
             .refine
             .validate()
             .map_err(|e| format!("pseudo.boxfit.refine: {e}"))?;
+        validate_classes(self)?;
         if !(0.0..=1.0).contains(&self.gba.min_agreement) {
             return Err(format!(
                 "gba.min_agreement must lie in [0, 1], got {}",
@@ -171,6 +172,58 @@ pub struct StageOptions {
     pub progress: bool,
 }
 
+/// The class names of the config: every key of `pseudo.boxfit.priors`, `gba.class` and the detector's classes
+/// must be class names ([`ObjectClass::parse`]: KITTI's or any open-set word), given priors must be ordered
+/// sizes, and G_θ's class must have a prior (given or `"estimate"`).
+fn validate_classes(config: &Ba2detConfig) -> Result<(), String> {
+    use ba2det_data::kitti::ObjectClass;
+    let name_ok = |field: &str, name: &str| match ObjectClass::parse(name) {
+        Some(ObjectClass::DontCare) => Err(format!("{field}: DontCare regions are no class to label")),
+        Some(_) => Ok(()),
+        None => Err(format!(
+            "{field}: {}",
+            ObjectClass::name_error(name).unwrap_or_default()
+        )),
+    };
+    let boxfit = &config.pseudo.boxfit;
+    boxfit
+        .prior_estimate
+        .validate()
+        .map_err(|e| format!("pseudo.boxfit.prior_estimate: {e}"))?;
+    for (name, setting) in &boxfit.priors {
+        name_ok(&format!("pseudo.boxfit.priors.{name}"), name)?;
+        if let Some(p) = setting.sizes() {
+            let ordered = [
+                (p.min.height, p.mean.height, p.max.height),
+                (p.min.width, p.mean.width, p.max.width),
+                (p.min.length, p.mean.length, p.max.length),
+            ]
+            .iter()
+            .all(|&(lo, mid, hi)| lo > 0.0 && lo <= mid && mid <= hi && hi.is_finite());
+            if !ordered {
+                return Err(format!(
+                    "pseudo.boxfit.priors.{name}: sizes must satisfy 0 < min ≤ mean ≤ max (finite) in height, \
+                     width and length, got {p:?}"
+                ));
+            }
+        }
+    }
+    name_ok("gba.class", &config.gba.class)?;
+    if config.gba.mode == gba::GbaMode::Learner && !boxfit.priors.contains_key(&config.gba.class) {
+        return Err(format!(
+            "gba.class {:?} has no size prior: add [pseudo.boxfit.priors.{}] with its sizes or \"estimate\" \
+             (priors are given for {})",
+            config.gba.class,
+            config.gba.class,
+            boxfit.priors.keys().cloned().collect::<Vec<_>>().join(", ")
+        ));
+    }
+    for (i, c) in config.detector.model.classes.iter().enumerate() {
+        name_ok(&format!("detector.model.classes[{i}].name"), &c.name)?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -229,6 +282,51 @@ mod tests {
         config.retrain.refine.gate_edge_tolerance_px = -2.0;
         let err = config.validate().unwrap_err();
         assert!(err.contains("retrain.refine.gate_edge_tolerance_px"), "{err}");
+    }
+
+    #[test]
+    fn classes_are_read_by_any_name_with_given_or_estimated_priors_and_bad_ones_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run.toml");
+        let text = r#"
+[pseudo.boxfit.priors]
+Car = { mean = { height = 1.53, width = 1.63, length = 3.88 }, min = { height = 1.3, width = 1.4, length = 3.2 }, max = { height = 2.0, width = 2.0, length = 5.2 } }
+Van = "estimate"
+Object = "estimate"
+
+[pseudo.boxfit.priors.Bus]
+mean = { height = 3.1, width = 2.55, length = 12.0 }
+min = { height = 2.6, width = 2.3, length = 8.0 }
+max = { height = 3.6, width = 2.6, length = 18.75 }
+
+[gba]
+class = "Bus"
+
+[detector.model]
+classes = [{ name = "Car", prior_hwl = [1.53, 1.63, 3.88] }, { name = "Bus", prior_hwl = [3.1, 2.55, 12.0] }]
+"#;
+        std::fs::write(&path, text).unwrap();
+        let config = Ba2detConfig::from_toml_file(&path).unwrap();
+        let boxfit = &config.pseudo.boxfit;
+        assert_eq!(boxfit.estimated_classes(), vec!["Object", "Van"]);
+        assert_eq!(boxfit.prior("Bus").unwrap().max.length, 18.75);
+        assert!(boxfit.prior("Van").is_none() && boxfit.prior("Truck").is_none());
+        // The resolved config written to the run folder reads back the same.
+        let again: Ba2detConfig = toml::from_str(&config.to_toml().unwrap()).unwrap();
+        assert_eq!(again, config);
+
+        let cases = [
+            (text.replace("Van = ", "van = "), "pseudo.boxfit.priors.van: \"van\" is no class name"),
+            (text.replace("\"estimate\"\nObject", "\"estimated\"\nObject"), "\"estimated\""),
+            (text.replace("class = \"Bus\"", "class = \"Tractor\""), "gba.class \"Tractor\" has no size prior"),
+            (text.replace("name = \"Bus\"", "name = \"bus\""), "detector.model.classes[1].name"),
+            (text.replace("length = 18.75", "length = 7.0"), "pseudo.boxfit.priors.Bus: sizes must satisfy"),
+        ];
+        for (bad, wanted) in cases {
+            std::fs::write(&path, bad).unwrap();
+            let err = Ba2detConfig::from_toml_file(&path).unwrap_err().to_string();
+            assert!(err.contains("run.toml") && err.contains(wanted), "{wanted:?} not in {err}");
+        }
     }
 
     #[test]

@@ -55,7 +55,7 @@ pub(super) fn trained_or_cached_learner(
     options: &StageOptions,
     summary: &mut GbaSummary,
 ) -> Result<Option<(GbaLearner, GbaLearnerConfig)>, TrainError> {
-    let prior = config.pseudo.boxfit.priors.get(&config.gba.class).copied();
+    let prior = config.pseudo.boxfit.prior(&config.gba.class).copied();
     let learner: Option<(GbaLearner, GbaLearnerConfig)> = match (config.gba.mode, prior) {
         (GbaMode::BoxFitOnly, _) => None,
         (GbaMode::Learner, None) => {

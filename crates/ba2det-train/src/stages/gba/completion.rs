@@ -39,7 +39,7 @@ pub fn complete_sequence(
 ) -> Result<(Vec<Option<LearnedBox>>, usize), TrainError> {
     let records = &sequence.result.provenance.objects;
     let mut out = vec![None; records.len()];
-    let Some(prior) = boxfit.priors.get(&config.class) else {
+    let Some(prior) = boxfit.prior(&config.class) else {
         return Ok((out, 0));
     };
     let boxes = sequence.boxes();
@@ -106,7 +106,7 @@ pub(super) fn choose_box(
     let mut candidates: Vec<(LearnedBox, Option<f64>)> = Vec::new();
     if let Some(mut l) = confident {
         if config.refine_learned
-            && let Some(prior) = boxfit.priors.get(&record.class)
+            && let Some(prior) = boxfit.prior(&record.class)
         {
             let points: Vec<nalgebra::Point3<f64>> = object
                 .points

@@ -16,7 +16,8 @@
 //!
 //! Split into the config section (`config.rs`), the reconstruction step (`reconstruction.rs`), the box-fit step
 //! (`sequence.rs`), the object evidence and its encoding ([`evidence`]), the training samples ([`occlusion`]),
-//! the learner's training and prediction ([`learner`]), training or reusing it (`cache.rs`), the completion
+//! the learner's training and prediction ([`learner`]), training or reusing it (`cache.rs`), the size priors
+//! estimated from complete objects for the classes that ask for it (`priors.rs`, before pass 1), the completion
 //! step (`completion.rs`), the label sets written ([`output`]), what the stage reports (`summary.rs`) and the
 //! driver [`run_gba`] (this file).
 
@@ -28,6 +29,7 @@ pub mod funnel;
 pub mod learner;
 pub mod occlusion;
 pub mod output;
+mod priors;
 mod reconstruction;
 mod sequence;
 mod summary;
@@ -53,6 +55,7 @@ use crate::TrainError;
 
 pub use self::completion::{complete_sequence, with_contacts};
 pub use self::config::{GbaConfig, GbaMode};
+pub use self::priors::PRIORS_FILE;
 pub use self::sequence::{LabelledSequence, complete_objects};
 pub use self::summary::{GbaSummary, GbaTimings, LearnerStatus};
 
@@ -79,17 +82,29 @@ pub fn run_gba(
     let start = Instant::now();
     let layout = RunLayout::new(run);
     std::fs::create_dir_all(layout.gba_dir()).map_err(|e| TrainError::io("creating", layout.gba_dir(), e))?;
+    let dataset = TrackingDataset::open(data)?;
+    let (train, _) = detector_split(&dataset.sequence_names(), &config.detector)?;
+    let gt = gt_sequences(&train, config.gt_fraction);
+
+    // Pass 0: size priors estimated from complete objects, for the classes that ask for it.
+    let t = Instant::now();
+    let pseudo_labelled: Vec<String> = train.iter().filter(|n| !gt.contains(*n)).cloned().collect();
+    let estimated = priors::with_estimated_priors(&layout, data, &dataset, &pseudo_labelled, config, options)?;
+    let (config, prior_estimates) = match &estimated {
+        Some((resolved, estimates)) => (resolved, estimates.clone()),
+        None => (config, Vec::new()),
+    };
+    let prior_estimate_s = t.elapsed().as_secs_f64();
     let toml = config.to_toml().map_err(|reason| TrainError::Config {
         path: layout.config_file(),
         reason,
     })?;
     write_atomic(&layout.config_file(), toml.as_bytes())?;
-
-    let dataset = TrackingDataset::open(data)?;
-    let (train, _) = detector_split(&dataset.sequence_names(), &config.detector)?;
-    let gt = gt_sequences(&train, config.gt_fraction);
     let write_incomplete = config.pseudo.incomplete == ba2det_pipeline::pseudo::IncompletePolicy::FittedBox;
-    let mut timings = GbaTimings::default();
+    let mut timings = GbaTimings {
+        prior_estimate_s,
+        ..GbaTimings::default()
+    };
     let mut summary = GbaSummary {
         sequences: Vec::new(),
         gt_sequences: Vec::new(),
@@ -104,6 +119,7 @@ pub fn run_gba(
         timings,
         labels: layout.gba_labels(),
         funnel: None,
+        priors: prior_estimates,
     };
 
     // Pass 1: ground truth, or reconstruction + clustering + box fit, per sequence.

@@ -31,6 +31,9 @@ pub enum LearnerStatus {
 /// Wall times of the stage's parts, seconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
 pub struct GbaTimings {
+    /// Estimating the `"estimate"` size priors (with the reconstructions it computed; 0 without such classes).
+    #[serde(default)]
+    pub prior_estimate_s: f64,
     /// Reconstructions (0 when all were cached).
     pub reconstruction_s: f64,
     /// Clustering and box fitting.
@@ -73,6 +76,9 @@ pub struct GbaSummary {
     /// The label funnel against the hidden 3D ground truth, when the dataset has it (`RUN/gba/funnel.json`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub funnel: Option<super::funnel::FunnelReport>,
+    /// The size priors estimated from complete objects (`RUN/gba/priors.json`), for the classes that asked.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub priors: Vec<ba2det_pipeline::pseudo::PriorEstimate>,
 }
 
 impl std::fmt::Display for GbaSummary {
@@ -91,6 +97,26 @@ impl std::fmt::Display for GbaSummary {
             "  box fit: {}; {} 3D label lines",
             self.boxfit_counts, self.labels_3d.0
         )?;
+        for e in &self.priors {
+            let (m, lo, hi) = (&e.prior.mean, &e.prior.min, &e.prior.max);
+            writeln!(
+                f,
+                "  prior of {} estimated from {} complete fits in {} videos: h {:.2} [{:.2}, {:.2}], w {:.2} [{:.2}, \
+                 {:.2}], l {:.2} [{:.2}, {:.2}] m",
+                e.class,
+                e.objects,
+                e.sequences,
+                m.height,
+                lo.height,
+                hi.height,
+                m.width,
+                lo.width,
+                hi.width,
+                m.length,
+                lo.length,
+                hi.length
+            )?;
+        }
         let learner = match &self.learner {
             LearnerStatus::Trained => "trained".to_string(),
             LearnerStatus::Cached => "loaded from the run folder".to_string(),

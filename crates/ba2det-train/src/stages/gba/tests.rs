@@ -41,7 +41,7 @@ fn small_config() -> GbaConfig {
 fn the_learner_completes_held_out_synthetic_objects_at_least_as_well_as_the_fit_and_knows_when_it_is_right() {
     let pseudo = PseudoConfig::default();
     let config = small_config();
-    let prior = pseudo.boxfit.priors["Car"];
+    let prior = *pseudo.boxfit.prior("Car").unwrap();
     let train: Vec<LabelledSequence> = [31, 32]
         .iter()
         .map(|&s| synthetic_sequence(s, &pseudo).1)

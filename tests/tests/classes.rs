@@ -1,0 +1,110 @@
+//! More than cars, end to end on a tiny rendered dataset: the generator's vans get 3D pseudo labels beside the
+//! cars (given prior, then estimated from the complete fits), and class-agnostic boxes (every box `Object`, its
+//! prior estimated) do too.
+
+use std::path::Path;
+
+use ba2det_data::kitti::TrackedObject;
+use ba2det_geom::boxfit::{CompletenessConfig, PriorSetting};
+use ba2det_pipeline::labels::read_label_set;
+use ba2det_train::stages::gba::{GbaConfig, GbaMode};
+use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
+
+/// The 3D and all label lines of `class` in `RUN/pseudo` for `sequence`.
+fn lines_of(run: &Path, sequence: &str, class: &str) -> (usize, usize) {
+    let (labels, _) = read_label_set(&RunLayout::new(run).gba_labels(), sequence).unwrap();
+    let of: Vec<&TrackedObject> = labels.iter().filter(|l| l.object.class.as_str() == class).collect();
+    (of.iter().filter(|l| l.object.has_3d()).count(), of.len())
+}
+
+/// Box fit only, and every fit complete (12 small frames see few objects from 30° of directions): what is
+/// tested is that the classes reach the labels, not the completeness gate.
+fn config() -> Ba2detConfig {
+    let mut config = Ba2detConfig {
+        gba: GbaConfig {
+            mode: GbaMode::BoxFitOnly,
+            ..GbaConfig::default()
+        },
+        ..Ba2detConfig::default()
+    };
+    config.pseudo.boxfit.completeness = CompletenessConfig {
+        min_view_span_deg: 0.0,
+        min_points: 0,
+        min_extent_fraction: 0.0,
+        min_agreement: 0.0,
+    };
+    config
+}
+
+#[test]
+fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    // Seed 3: the labelled sequence 0000 has vans among its cars.
+    ba2det_data::synth::render_and_open(&data, 3, 2, 12, 0.5).unwrap();
+    let (device, options) = (ba2det_train::default_device(), StageOptions::default());
+
+    // Vans with their KITTI prior (the default config lists Car, Van, Truck, Pedestrian, Cyclist).
+    let run = dir.path().join("given");
+    let summary = run_gba(&run, &data, &config(), &device, &options).unwrap();
+    println!("{summary}");
+    let (van_3d, vans) = lines_of(&run, "0000", "Van");
+    let (car_3d, cars) = lines_of(&run, "0000", "Car");
+    println!("given prior: Van {van_3d} of {vans} lines 3D, Car {car_3d} of {cars}");
+    assert!(vans > 0, "the rendered sequence has no vans: pick another seed");
+    assert!(van_3d > 0 && car_3d > 0, "Van {van_3d} of {vans}, Car {car_3d} of {cars}");
+
+    // The Van prior estimated from its complete fits (few here: the minimum lowered to 2).
+    let mut estimated = config();
+    estimated.pseudo.boxfit.priors.insert("Van".into(), PriorSetting::Estimate);
+    estimated.pseudo.boxfit.prior_estimate.min_objects = 2;
+    let run = dir.path().join("estimated");
+    let summary = run_gba(&run, &data, &estimated, &device, &options).unwrap();
+    println!("{summary}");
+    assert_eq!(summary.priors.len(), 1, "{summary}");
+    let van = &summary.priors[0];
+    assert_eq!(van.class, "Van");
+    let mean = van.prior.mean;
+    // The generator's vans are 1.85–2.4 m high, 1.75–2.05 m wide and 4.4–5.6 m long; the fits are noisier.
+    assert!(
+        (1.2..3.2).contains(&mean.height) && (1.3..2.6).contains(&mean.width) && (3.0..7.0).contains(&mean.length),
+        "{van:?}"
+    );
+    assert!(RunLayout::new(&run).gba_dir().join("priors.json").is_file());
+    let resolved = Ba2detConfig::from_toml_file(&RunLayout::new(&run).config_file()).unwrap();
+    assert_eq!(resolved.pseudo.boxfit.prior("Van"), Some(&van.prior));
+    let (van_3d, _) = lines_of(&run, "0000", "Van");
+    assert!(van_3d > 0, "no 3D Van line with the estimated prior");
+
+    // Class-agnostic boxes: every box `Object`, the prior estimated; too strict a minimum is a clear error.
+    for entry in std::fs::read_dir(data.join("label_02")).unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let relabelled: Vec<String> = text
+            .lines()
+            .map(|line| {
+                let mut fields: Vec<&str> = line.split(' ').collect();
+                if fields[2] != "DontCare" {
+                    fields[2] = "Object";
+                }
+                fields.join(" ")
+            })
+            .collect();
+        std::fs::write(&path, relabelled.join("\n") + "\n").unwrap();
+    }
+    let mut agnostic = config();
+    agnostic.pseudo.boxfit.priors.insert("Object".into(), PriorSetting::Estimate);
+    agnostic.pseudo.boxfit.prior_estimate.min_objects = 1000;
+    let run = dir.path().join("agnostic");
+    let err = run_gba(&run, &data, &agnostic, &device, &options).unwrap_err().to_string();
+    assert!(
+        err.contains("pseudo.boxfit.priors.Object") && err.contains("at least 1000"),
+        "{err}"
+    );
+    agnostic.pseudo.boxfit.prior_estimate.min_objects = 2;
+    let summary = run_gba(&run, &data, &agnostic, &device, &options).unwrap();
+    println!("{summary}");
+    let (object_3d, objects) = lines_of(&run, "0000", "Object");
+    println!("class-agnostic: Object {object_3d} of {objects} lines 3D");
+    assert!(object_3d > 0 && objects >= vans + cars, "Object {object_3d} of {objects}");
+}
