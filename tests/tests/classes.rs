@@ -40,8 +40,8 @@ fn config() -> Ba2detConfig {
 fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    // Seed 3: the labelled sequence 0000 has vans among its cars.
-    ba2det_data::synth::render_and_open(&data, 3, 2, 12, 0.5).unwrap();
+    // Seed 1: the labelled sequence 0000 has parked vans among its cars.
+    ba2det_data::synth::render_and_open(&data, 1, 2, 12, 0.5).unwrap();
     let (device, options) = (ba2det_train::default_device(), StageOptions::default());
 
     // Vans with their KITTI prior (the default config lists Car, Van, Truck, Pedestrian, Cyclist).
@@ -64,12 +64,9 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     assert_eq!(summary.priors.len(), 1, "{summary}");
     let van = &summary.priors[0];
     assert_eq!(van.class, "Van");
-    let mean = van.prior.mean;
-    // The generator's vans are 1.85–2.4 m high, 1.75–2.05 m wide and 4.4–5.6 m long; the fits are noisier.
-    assert!(
-        (1.2..3.2).contains(&mean.height) && (1.3..2.6).contains(&mean.width) && (3.0..7.0).contains(&mean.length),
-        "{van:?}"
-    );
+    // (Its sizes are not checked here: with the completeness gate off, partly seen vans count as complete;
+    // ba2det-pipeline's `an_estimated_prior_matches_the_hidden_sizes…` checks them against the hidden boxes.)
+    assert!(van.objects >= 2, "{van:?}");
     assert!(RunLayout::new(&run).gba_dir().join("priors.json").is_file());
     let resolved = Ba2detConfig::from_toml_file(&RunLayout::new(&run).config_file()).unwrap();
     assert_eq!(resolved.pseudo.boxfit.prior("Van"), Some(&van.prior));

@@ -112,8 +112,12 @@ impl PriorEstimator {
             let prior = estimate_prior(&sizes, settings).map_err(|e| PipelineError::Invalid {
                 path: format!("pseudo.boxfit.priors.{class}").into(),
                 reason: format!(
-                    "class {class} = \"estimate\": {e} (found over {} training videos, {videos} with any); give its sizes \
+                    "class {class} = \"estimate\": {} (found over {} training videos, {videos} with any); give its sizes \
                      instead, add videos, or lower pseudo.boxfit.prior_estimate.min_objects",
+                    match e {
+                        ba2det_geom::GeometryError::Degenerate { reason } => reason,
+                        other => other.to_string(),
+                    },
                     self.videos
                 ),
             })?;
