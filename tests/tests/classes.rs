@@ -13,7 +13,10 @@ use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
 /// The 3D and all label lines of `class` in `RUN/pseudo` for `sequence`.
 fn lines_of(run: &Path, sequence: &str, class: &str) -> (usize, usize) {
     let (labels, _) = read_label_set(&RunLayout::new(run).gba_labels(), sequence).unwrap();
-    let of: Vec<&TrackedObject> = labels.iter().filter(|l| l.object.class.as_str() == class).collect();
+    let of: Vec<&TrackedObject> = labels
+        .iter()
+        .filter(|l| l.object.class.as_str() == class)
+        .collect();
     (of.iter().filter(|l| l.object.has_3d()).count(), of.len())
 }
 
@@ -52,11 +55,18 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     let (car_3d, cars) = lines_of(&run, "0000", "Car");
     println!("given prior: Van {van_3d} of {vans} lines 3D, Car {car_3d} of {cars}");
     assert!(vans > 0, "the rendered sequence has no vans: pick another seed");
-    assert!(van_3d > 0 && car_3d > 0, "Van {van_3d} of {vans}, Car {car_3d} of {cars}");
+    assert!(
+        van_3d > 0 && car_3d > 0,
+        "Van {van_3d} of {vans}, Car {car_3d} of {cars}"
+    );
 
     // The Van prior estimated from its complete fits (few here: the minimum lowered to 2).
     let mut estimated = config();
-    estimated.pseudo.boxfit.priors.insert("Van".into(), PriorSetting::Estimate);
+    estimated
+        .pseudo
+        .boxfit
+        .priors
+        .insert("Van".into(), PriorSetting::Estimate);
     estimated.pseudo.boxfit.prior_estimate.min_objects = 2;
     let run = dir.path().join("estimated");
     let summary = run_gba(&run, &data, &estimated, &device, &options).unwrap();
@@ -90,10 +100,16 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
         std::fs::write(&path, relabelled.join("\n") + "\n").unwrap();
     }
     let mut agnostic = config();
-    agnostic.pseudo.boxfit.priors.insert("Object".into(), PriorSetting::Estimate);
+    agnostic
+        .pseudo
+        .boxfit
+        .priors
+        .insert("Object".into(), PriorSetting::Estimate);
     agnostic.pseudo.boxfit.prior_estimate.min_objects = 1000;
     let run = dir.path().join("agnostic");
-    let err = run_gba(&run, &data, &agnostic, &device, &options).unwrap_err().to_string();
+    let err = run_gba(&run, &data, &agnostic, &device, &options)
+        .unwrap_err()
+        .to_string();
     assert!(
         err.contains("pseudo.boxfit.priors.Object") && err.contains("at least 1000"),
         "{err}"
@@ -103,5 +119,8 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     println!("{summary}");
     let (object_3d, objects) = lines_of(&run, "0000", "Object");
     println!("class-agnostic: Object {object_3d} of {objects} lines 3D");
-    assert!(object_3d > 0 && objects >= vans + cars, "Object {object_3d} of {objects}");
+    assert!(
+        object_3d > 0 && objects >= vans + cars,
+        "Object {object_3d} of {objects}"
+    );
 }

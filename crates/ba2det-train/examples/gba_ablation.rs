@@ -327,8 +327,9 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         };
         fitted_cache.insert(name.clone(), labels);
     }
-    let all_fitted_labels =
-        |name: &str| -> Result<Vec<TrackedObject>, Error> { Ok(fitted_cache.get(name).cloned().unwrap_or_default()) };
+    let all_fitted_labels = |name: &str| -> Result<Vec<TrackedObject>, Error> {
+        Ok(fitted_cache.get(name).cloned().unwrap_or_default())
+    };
     let gt = ba2det_eval::labels::read_ground_truth(&data, &names)?;
     let scoring = ba2det_eval::labels::LabelScoring {
         max_distance: 50.0,
@@ -343,7 +344,11 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         let boxfit = quality(&data, &names, class, &from_set(layout.boxfit_labels()))?;
         let learned = quality(&data, &names, class, &from_set(layout.gba_labels()))?;
         let all_fitted = quality(&data, &names, class, &all_fitted_labels)?;
-        let gba = if *class == resolved.gba.class { "box fit + G_θ" } else { "box fit + contacts" };
+        let gba = if *class == resolved.gba.class {
+            "box fit + G_θ"
+        } else {
+            "box fit + contacts"
+        };
         for (what, (recall, precision, n, gt)) in [
             ("box fit only (complete)", boxfit),
             (gba, learned),

@@ -350,7 +350,12 @@ pub fn train_detector(
                 )
             })?;
             let classes = crate::validation::detector_classes(&config.model);
-            let m = score(val.items(), &predictions, config.validation.max_distance, &classes);
+            let m = score(
+                val.items(),
+                &predictions,
+                config.validation.max_distance,
+                &classes,
+            );
             bar.suspend(|| {
                 tracing::info!(
                     "epoch {epoch}: LET-AP@0.5 {:.3}, 3D AP@0.5 {:.3} ({} within {} m; {} GT, {} predictions)",

@@ -352,7 +352,10 @@ mod tests {
             class_of_category(" traffic light "),
             Some(ObjectClass::Other("Traffic_light".into()))
         );
-        assert_eq!(class_of_category("e-scooter"), Some(ObjectClass::Other("E-scooter".into())));
+        assert_eq!(
+            class_of_category("e-scooter"),
+            Some(ObjectClass::Other("E-scooter".into()))
+        );
         assert_eq!(class_of_category("3d thing"), None);
         assert_eq!(class_of_category("  "), None);
     }

@@ -471,9 +471,14 @@ mod tests {
         for bad in ["car", "", "3d", "Big car", "Car!", "_Car"] {
             assert_eq!(ObjectClass::parse(bad), None, "{bad:?}");
             let reason = ObjectClass::name_error(bad).unwrap();
-            assert!(reason.contains(&format!("{bad:?}")) && reason.contains("upper-case"), "{reason}");
+            assert!(
+                reason.contains(&format!("{bad:?}")) && reason.contains("upper-case"),
+                "{reason}"
+            );
         }
-        let err = serde_json::from_str::<ObjectClass>("\"van\"").unwrap_err().to_string();
+        let err = serde_json::from_str::<ObjectClass>("\"van\"")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("\"van\" is no class name"), "{err}");
     }
 }

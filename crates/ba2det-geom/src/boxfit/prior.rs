@@ -60,7 +60,10 @@ impl<'de> Deserialize<'de> for PriorSetting {
         impl<'de> serde::de::Visitor<'de> for Visitor {
             type Value = PriorSetting;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                write!(f, "a table of sizes {{ mean, min, max }} or the string \"{ESTIMATE}\"")
+                write!(
+                    f,
+                    "a table of sizes {{ mean, min, max }} or the string \"{ESTIMATE}\""
+                )
             }
             fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<PriorSetting, E> {
                 if s == ESTIMATE {
@@ -72,7 +75,8 @@ impl<'de> Deserialize<'de> for PriorSetting {
                 }
             }
             fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<PriorSetting, A::Error> {
-                ClassPrior::deserialize(serde::de::value::MapAccessDeserializer::new(map)).map(PriorSetting::Given)
+                ClassPrior::deserialize(serde::de::value::MapAccessDeserializer::new(map))
+                    .map(PriorSetting::Given)
             }
         }
         deserializer.deserialize_any(Visitor)
@@ -136,7 +140,11 @@ impl PriorEstimateConfig {
         .iter()
         .all(|&(lo, mid, hi)| lo > 0.0 && lo <= mid && mid <= hi && hi.is_finite());
         let checks = [
-            ("prior_estimate min_objects (≥ 2)", self.min_objects as f64, self.min_objects >= 2),
+            (
+                "prior_estimate min_objects (≥ 2)",
+                self.min_objects as f64,
+                self.min_objects >= 2,
+            ),
             ("prior_estimate sigmas (> 0)", self.sigmas, self.sigmas > 0.0),
             (
                 "prior_estimate quantile (in [0, 0.5))",
@@ -166,7 +174,10 @@ impl PriorEstimateConfig {
 /// # Errors
 /// [`GeometryError::Degenerate`] with fewer sizes than [`PriorEstimateConfig::min_objects`] (the message gives
 /// both counts) or a size that is not finite and positive.
-pub fn estimate_prior(sizes: &[Dimensions], config: &PriorEstimateConfig) -> Result<ClassPrior, GeometryError> {
+pub fn estimate_prior(
+    sizes: &[Dimensions],
+    config: &PriorEstimateConfig,
+) -> Result<ClassPrior, GeometryError> {
     if sizes.len() < config.min_objects {
         return Err(GeometryError::Degenerate {
             reason: format!(
@@ -176,10 +187,11 @@ pub fn estimate_prior(sizes: &[Dimensions], config: &PriorEstimateConfig) -> Res
             ),
         });
     }
-    if let Some(bad) = sizes
-        .iter()
-        .find(|d| ![d.height, d.width, d.length].iter().all(|v| v.is_finite() && *v > 0.0))
-    {
+    if let Some(bad) = sizes.iter().find(|d| {
+        ![d.height, d.width, d.length]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
+    }) {
         return Err(GeometryError::Degenerate {
             reason: format!("a complete fit has the size {bad:?}"),
         });
@@ -226,7 +238,9 @@ mod tests {
     fn sample(mean: [f64; 3], rel: f64, n: usize, seed: u64) -> Vec<Dimensions> {
         let mut state = seed;
         let mut uniform = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         (0..n)
@@ -260,7 +274,10 @@ mod tests {
             prior.max.length < 1.3 * van[2] && prior.min.length > 0.7 * van[2],
             "{prior:?}"
         );
-        assert!(prior.min.height < 0.9 * van[0] && prior.max.height > 1.1 * van[0], "{prior:?}");
+        assert!(
+            prior.min.height < 0.9 * van[0] && prior.max.height > 1.1 * van[0],
+            "{prior:?}"
+        );
     }
 
     #[test]
@@ -278,11 +295,18 @@ mod tests {
     #[test]
     fn too_few_fits_or_bad_sizes_are_refused_with_the_counts() {
         let sizes = sample([1.5, 1.6, 3.9], 0.05, 5, 5);
-        let err = estimate_prior(&sizes, &PriorEstimateConfig::default()).unwrap_err().to_string();
-        assert!(err.contains("5 complete fits") && err.contains("at least 8"), "{err}");
+        let err = estimate_prior(&sizes, &PriorEstimateConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("5 complete fits") && err.contains("at least 8"),
+            "{err}"
+        );
         let mut sizes = sample([1.5, 1.6, 3.9], 0.05, 9, 6);
         sizes[3].width = f64::NAN;
-        let err = estimate_prior(&sizes, &PriorEstimateConfig::default()).unwrap_err().to_string();
+        let err = estimate_prior(&sizes, &PriorEstimateConfig::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("NaN"), "{err}");
     }
 
@@ -316,7 +340,10 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(err.contains("\"estimated\"") && err.contains("\"estimate\""), "{err}");
+        assert!(
+            err.contains("\"estimated\"") && err.contains("\"estimate\""),
+            "{err}"
+        );
         assert!(PriorEstimateConfig::default().validate().is_ok());
         let bad = PriorEstimateConfig {
             quantile: 0.5,

@@ -59,7 +59,10 @@ impl PriorEstimator {
             })
             .collect();
         bootstrap.contact.enabled = false;
-        let sizes = estimated.iter().map(|c| (c.to_string(), (Vec::new(), 0))).collect();
+        let sizes = estimated
+            .iter()
+            .map(|c| (c.to_string(), (Vec::new(), 0)))
+            .collect();
         Some(Self {
             bootstrap,
             sizes,

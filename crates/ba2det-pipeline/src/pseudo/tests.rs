@@ -221,10 +221,18 @@ fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxe
         })
         .collect();
     // Before the estimate the class has no prior: 2D-only.
-    let before = pseudo_label("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"), &config)
-        .unwrap();
+    let before = pseudo_label(
+        "0031",
+        &scenes[0].reconstruction,
+        &frames_with_second_class(&scenes[0], "Bus"),
+        &config,
+    )
+    .unwrap();
     assert!(
-        before.labels.iter().all(|l| l.object.class.as_str() != "Bus" || !l.object.has_3d()),
+        before
+            .labels
+            .iter()
+            .all(|l| l.object.class.as_str() != "Bus" || !l.object.has_3d()),
         "a class still to be estimated got 3D labels"
     );
 
@@ -232,7 +240,11 @@ fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxe
     assert_eq!(estimator.classes(), vec!["Bus"]);
     for (i, scene) in scenes.iter().enumerate() {
         estimator
-            .add(&format!("{i:04}"), &scene.reconstruction, &frames_with_second_class(scene, "Bus"))
+            .add(
+                &format!("{i:04}"),
+                &scene.reconstruction,
+                &frames_with_second_class(scene, "Bus"),
+            )
             .unwrap();
     }
     let (resolved, estimates) = estimator.finish(&config).unwrap();
@@ -251,22 +263,35 @@ fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxe
         v[v.len() / 2]
     };
     let (m, p) = (&estimate.prior.mean, &estimate.prior);
-    println!("{estimate:?} vs hidden medians h {} w {} l {}", median(|d| d.height), median(|d| d.width), median(|d| d.length));
+    println!(
+        "{estimate:?} vs hidden medians h {} w {} l {}",
+        median(|d| d.height),
+        median(|d| d.width),
+        median(|d| d.length)
+    );
     assert!(estimate.objects >= 8 && estimate.sequences >= 2, "{estimate:?}");
     for (got, want, what) in [
         (m.height, median(|d| d.height), "height"),
         (m.width, median(|d| d.width), "width"),
         (m.length, median(|d| d.length), "length"),
     ] {
-        assert!((got - want).abs() <= 0.1 * want, "{what}: estimated {got:.2}, hidden median {want:.2}");
+        assert!(
+            (got - want).abs() <= 0.1 * want,
+            "{what}: estimated {got:.2}, hidden median {want:.2}"
+        );
     }
     assert!(
         p.min.length < m.length && m.length < p.max.length && p.max.length < 8.0,
         "{p:?}"
     );
     // With the estimate in place the class gets complete boxes that match its hidden boxes.
-    let after = pseudo_label("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"), &resolved)
-        .unwrap();
+    let after = pseudo_label(
+        "0031",
+        &scenes[0].reconstruction,
+        &frames_with_second_class(&scenes[0], "Bus"),
+        &resolved,
+    )
+    .unwrap();
     let complete: Vec<_> = after
         .provenance
         .objects
@@ -283,14 +308,22 @@ fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxe
             })
         })
         .count();
-    assert!(right as f64 >= 0.8 * complete.len() as f64, "{right} of {} right", complete.len());
+    assert!(
+        right as f64 >= 0.8 * complete.len() as f64,
+        "{right} of {} right",
+        complete.len()
+    );
 
     // Too few complete fits: the error names the class, the count and the way out.
     let mut strict = config.clone();
     strict.boxfit.prior_estimate.min_objects = 10_000;
     let mut estimator = PriorEstimator::new(&strict).unwrap();
     estimator
-        .add("0031", &scenes[0].reconstruction, &frames_with_second_class(&scenes[0], "Bus"))
+        .add(
+            "0031",
+            &scenes[0].reconstruction,
+            &frames_with_second_class(&scenes[0], "Bus"),
+        )
         .unwrap();
     let err = estimator.finish(&strict).unwrap_err().to_string();
     assert!(

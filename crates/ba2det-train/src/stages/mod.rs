@@ -316,16 +316,34 @@ classes = [{ name = "Car", prior_hwl = [1.53, 1.63, 3.88] }, { name = "Bus", pri
         assert_eq!(again, config);
 
         let cases = [
-            (text.replace("Van = ", "van = "), "pseudo.boxfit.priors.van: \"van\" is no class name"),
-            (text.replace("\"estimate\"\nObject", "\"estimated\"\nObject"), "\"estimated\""),
-            (text.replace("class = \"Bus\"", "class = \"Tractor\""), "gba.class \"Tractor\" has no size prior"),
-            (text.replace("name = \"Bus\"", "name = \"bus\""), "detector.model.classes[1].name"),
-            (text.replace("length = 18.75", "length = 7.0"), "pseudo.boxfit.priors.Bus: sizes must satisfy"),
+            (
+                text.replace("Van = ", "van = "),
+                "pseudo.boxfit.priors.van: \"van\" is no class name",
+            ),
+            (
+                text.replace("\"estimate\"\nObject", "\"estimated\"\nObject"),
+                "\"estimated\"",
+            ),
+            (
+                text.replace("class = \"Bus\"", "class = \"Tractor\""),
+                "gba.class \"Tractor\" has no size prior",
+            ),
+            (
+                text.replace("name = \"Bus\"", "name = \"bus\""),
+                "detector.model.classes[1].name",
+            ),
+            (
+                text.replace("length = 18.75", "length = 7.0"),
+                "pseudo.boxfit.priors.Bus: sizes must satisfy",
+            ),
         ];
         for (bad, wanted) in cases {
             std::fs::write(&path, bad).unwrap();
             let err = Ba2detConfig::from_toml_file(&path).unwrap_err().to_string();
-            assert!(err.contains("run.toml") && err.contains(wanted), "{wanted:?} not in {err}");
+            assert!(
+                err.contains("run.toml") && err.contains(wanted),
+                "{wanted:?} not in {err}"
+            );
         }
     }
 

@@ -89,7 +89,8 @@ pub fn run_gba(
     // Pass 0: size priors estimated from complete objects, for the classes that ask for it.
     let t = Instant::now();
     let pseudo_labelled: Vec<String> = train.iter().filter(|n| !gt.contains(*n)).cloned().collect();
-    let estimated = priors::with_estimated_priors(&layout, data, &dataset, &pseudo_labelled, config, options)?;
+    let estimated =
+        priors::with_estimated_priors(&layout, data, &dataset, &pseudo_labelled, config, options)?;
     let (config, prior_estimates) = match &estimated {
         Some((resolved, estimates)) => (resolved, estimates.clone()),
         None => (config, Vec::new()),
