@@ -11,13 +11,13 @@ use ba2det_train::stages::gba::{GbaConfig, GbaMode};
 use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
 
 /// The 3D and all label lines of `class` in `RUN/pseudo` for `sequence`.
-fn lines_of(run: &Path, sequence: &str, class: &str) -> (usize, usize) {
-    let (labels, _) = read_label_set(&RunLayout::new(run).gba_labels(), sequence).unwrap();
+fn lines_of(run: &Path, sequence: &str, class: &str) -> Result<(usize, usize), Box<dyn std::error::Error>> {
+    let (labels, _) = read_label_set(&RunLayout::new(run).gba_labels(), sequence)?;
     let of: Vec<&TrackedObject> = labels
         .iter()
         .filter(|l| l.object.class.as_str() == class)
         .collect();
-    (of.iter().filter(|l| l.object.has_3d()).count(), of.len())
+    Ok((of.iter().filter(|l| l.object.has_3d()).count(), of.len()))
 }
 
 /// Box fit only, and every fit complete (12 small frames see few objects from 30° of directions): what is
@@ -51,8 +51,8 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     let run = dir.path().join("given");
     let summary = run_gba(&run, &data, &config(), &device, &options).unwrap();
     println!("{summary}");
-    let (van_3d, vans) = lines_of(&run, "0000", "Van");
-    let (car_3d, cars) = lines_of(&run, "0000", "Car");
+    let (van_3d, vans) = lines_of(&run, "0000", "Van").unwrap();
+    let (car_3d, cars) = lines_of(&run, "0000", "Car").unwrap();
     println!("given prior: Van {van_3d} of {vans} lines 3D, Car {car_3d} of {cars}");
     assert!(vans > 0, "the rendered sequence has no vans: pick another seed");
     assert!(
@@ -80,7 +80,7 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     assert!(RunLayout::new(&run).gba_dir().join("priors.json").is_file());
     let resolved = Ba2detConfig::from_toml_file(&RunLayout::new(&run).config_file()).unwrap();
     assert_eq!(resolved.pseudo.boxfit.prior("Van"), Some(&van.prior));
-    let (van_3d, _) = lines_of(&run, "0000", "Van");
+    let (van_3d, _) = lines_of(&run, "0000", "Van").unwrap();
     assert!(van_3d > 0, "no 3D Van line with the estimated prior");
 
     // Class-agnostic boxes: every box `Object`, the prior estimated; too strict a minimum is a clear error.
@@ -117,7 +117,7 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     agnostic.pseudo.boxfit.prior_estimate.min_objects = 2;
     let summary = run_gba(&run, &data, &agnostic, &device, &options).unwrap();
     println!("{summary}");
-    let (object_3d, objects) = lines_of(&run, "0000", "Object");
+    let (object_3d, objects) = lines_of(&run, "0000", "Object").unwrap();
     println!("class-agnostic: Object {object_3d} of {objects} lines 3D");
     assert!(
         object_3d > 0 && objects >= vans + cars,

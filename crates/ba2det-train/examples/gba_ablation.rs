@@ -410,7 +410,10 @@ fn reconstruction_level(seed: u64, sequences: usize) -> Result<(), Error> {
         .map(|k| scene(seed * 100 + k).map(|(_, s)| s))
         .collect::<Result<_, _>>()?;
     let objects = complete_objects(&train, &config.class);
-    let prior = *pseudo.boxfit.prior(&config.class).unwrap();
+    let prior = *pseudo
+        .boxfit
+        .prior(&config.class)
+        .ok_or_else(|| format!("no size prior for {}", config.class))?;
     let device = ba2det_train::default_device();
     let (model, model_config, report) =
         train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false)?;

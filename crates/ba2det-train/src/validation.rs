@@ -185,3 +185,77 @@ pub fn score(
         predictions: report.summary.predictions,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ba2det_geom::{Box2d, Box3d, Dimensions, PinholeCamera};
+    use nalgebra::Point3;
+
+    /// One frame with a car and a bus in view; `predict` says which of the two are detected (perfectly).
+    fn frame_and_predictions(predict: [bool; 2]) -> (DetectionItem, Vec<KittiObject>) {
+        let bus = ObjectClass::parse("Bus").unwrap();
+        let objects: Vec<KittiObject> = [
+            (
+                ObjectClass::Car,
+                Point3::new(-3.0, 1.65, 15.0),
+                Dimensions::new(1.5, 1.6, 3.9),
+            ),
+            (bus, Point3::new(4.0, 1.65, 25.0), Dimensions::new(3.1, 2.5, 12.0)),
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(i, (class, bottom, size))| {
+            let x = 300.0 + 400.0 * i as f64;
+            KittiObject::new_3d(
+                class,
+                Box2d::new(x, 150.0, x + 120.0, 250.0),
+                &Box3d::new(bottom, size, 0.3),
+            )
+        })
+        .collect();
+        let item = DetectionItem {
+            sequence: "0000".into(),
+            frame: 0,
+            image_path: "0000/000000.png".into(),
+            camera: PinholeCamera::kitti(),
+            objects: objects.clone(),
+            headings: Vec::new(),
+        };
+        let predictions = objects
+            .into_iter()
+            .zip(predict)
+            .filter(|(_, p)| *p)
+            .map(|(mut o, _)| {
+                o.score = Some(0.9);
+                o
+            })
+            .collect();
+        (item, predictions)
+    }
+
+    #[test]
+    fn validation_averages_the_ap_over_the_detector_classes_whatever_their_names() {
+        let classes = [ObjectClass::Car, ObjectClass::parse("Bus").unwrap()];
+        let (item, both) = frame_and_predictions([true, true]);
+        let m = score(std::slice::from_ref(&item), &[both], 50.0, &classes);
+        assert!(
+            (m.let_ap - 1.0).abs() < 1e-9 && (m.ap3d_05 - 1.0).abs() < 1e-9,
+            "{m:?}"
+        );
+        let (item, car_only) = frame_and_predictions([true, false]);
+        let m = score(
+            std::slice::from_ref(&item),
+            std::slice::from_ref(&car_only),
+            50.0,
+            &classes,
+        );
+        assert!(
+            (m.let_ap - 0.5).abs() < 1e-9 && (m.ap3d_05 - 0.5).abs() < 1e-9,
+            "{m:?}"
+        );
+        // Scored on cars alone, the same predictions are perfect.
+        let m = score(std::slice::from_ref(&item), &[car_only], 50.0, &classes[..1]);
+        assert!((m.let_ap - 1.0).abs() < 1e-9, "{m:?}");
+    }
+}
