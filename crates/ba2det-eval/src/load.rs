@@ -79,7 +79,7 @@ fn stem(path: &Path) -> String {
 ///
 /// # Errors
 /// [`EvalError::ListFolder`] when the folder cannot be listed, [`EvalError::NoLabels`] when it holds no `.txt`
-/// file, [`EvalError::Dataset`] naming the file and line of the first malformed line (unknown class, bad
+/// file, [`EvalError::Dataset`] naming the file and line of the first malformed line (a type that is no class name, bad
 /// number, wrong field count) or an unreadable `meta/SSSS.json`.
 pub fn load_labels(dir: &Path, layout: Layout) -> Result<LabelSet, EvalError> {
     let dir = match layout {
@@ -229,10 +229,10 @@ mod tests {
         write(
             dir.path(),
             "0000.txt",
-            &format!("0 1 {CAR}\n1 1 Lorry 0 0 0 1 1 2 2 1 1 1 0 0 5 0\n"),
+            &format!("0 1 {CAR}\n1 1 lorry 0 0 0 1 1 2 2 1 1 1 0 0 5 0\n"),
         );
         let err = load_labels(dir.path(), Layout::Tracking).unwrap_err().to_string();
-        assert!(err.contains("0000.txt:2") && err.contains("Lorry"), "{err}");
+        assert!(err.contains("0000.txt:2") && err.contains("lorry"), "{err}");
         write(dir.path(), "0000.txt", "0 1 Car 0 0 zero 1 1 2 2 1 1 1 0 0 5 0\n");
         let err = load_labels(dir.path(), Layout::Tracking).unwrap_err().to_string();
         assert!(err.contains("0000.txt:1") && err.contains("zero"), "{err}");

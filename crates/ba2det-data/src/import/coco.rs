@@ -51,7 +51,7 @@ struct CocoCategory {
     name: String,
 }
 
-/// The boxes of a COCO file, and how many annotations were skipped because their category has no KITTI class.
+/// The boxes of a COCO file, and how many annotations were skipped because their category name makes no class name.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CocoBoxes {
     /// The boxes, in annotation order, with frame indices into the image folder.
