@@ -393,7 +393,7 @@ fn bad_eval_inputs_are_named() {
     let line1 = good.lines().next().unwrap().to_owned();
     std::fs::write(
         pred.join("0000.txt"),
-        good.replacen(&line1, &line1.replacen("Car", "Kar", 1), 1),
+        good.replacen(&line1, &line1.replacen("Car", "kar", 1), 1),
     )
     .unwrap();
     let args = |gt: &Path, pred: &Path| {
@@ -408,7 +408,7 @@ fn bad_eval_inputs_are_named() {
     let run = |a: Vec<String>| fails(&a.iter().map(String::as_str).collect::<Vec<_>>());
     let line = run(args(&gt, &pred));
     assert!(
-        line.contains("pred/label_02/0000.txt:1") && line.contains("\"Kar\""),
+        line.contains("pred/label_02/0000.txt:1") && line.contains("\"kar\""),
         "{line}"
     );
     eprintln!("bad prediction line: {line}");

@@ -164,15 +164,15 @@ mod tests {
 
     #[test]
     fn unknown_class_is_named() {
-        let (line, field, reason) = parse_err(&VAN.replace("Van", "Bus"));
+        let (line, field, reason) = parse_err(&VAN.replace("Van", "bus"));
         assert_eq!((line, field.as_str()), (1, "type"));
-        assert!(reason.contains("\"Bus\""), "{reason}");
+        assert!(reason.contains("\"bus\""), "{reason}");
     }
 
     #[test]
     fn error_message_carries_file_line_and_field() {
         let err =
-            parse_tracking_labels(&VAN.replace("Van", "Bus"), Path::new("label_02/0003.txt")).unwrap_err();
+            parse_tracking_labels(&VAN.replace("Van", "bus"), Path::new("label_02/0003.txt")).unwrap_err();
         let message = err.to_string();
         assert!(
             message.starts_with("label_02/0003.txt:1: field `type`"),

@@ -35,7 +35,7 @@ pub struct PriorEstimate {
 /// Pools the complete fits of the estimated classes video by video, then estimates their priors.
 #[derive(Debug, Clone)]
 pub struct PriorEstimator {
-    /// The config the pooling fits with: the estimated classes at the bounds, no other class, no contacts.
+    /// The config the pooling fits with: the estimated classes at the bounds, the others as given, no contacts.
     bootstrap: PseudoConfig,
     /// Sizes of the complete fits per estimated class, with the number of videos that gave any.
     sizes: BTreeMap<String, (Vec<Dimensions>, usize)>,
@@ -51,13 +51,10 @@ impl PriorEstimator {
             return None;
         }
         let mut bootstrap = config.clone();
-        bootstrap.boxfit.priors = estimated
-            .iter()
-            .map(|c| {
-                let bounds = PriorSetting::Given(config.boxfit.prior_estimate.bounds);
-                (c.to_string(), bounds)
-            })
-            .collect();
+        for c in &estimated {
+            let bounds = PriorSetting::Given(config.boxfit.prior_estimate.bounds);
+            bootstrap.boxfit.priors.insert(c.to_string(), bounds);
+        }
         bootstrap.contact.enabled = false;
         let sizes = estimated
             .iter()

@@ -197,6 +197,20 @@ pub fn pseudo_label(
                 .collect()
         })
         .collect();
+    // A class with boxes but no size prior keeps 2D-only labels; say so once per class (a typo such as `Kar` is a
+    // class name too).
+    let mut unlisted: std::collections::BTreeMap<&str, usize> = std::collections::BTreeMap::new();
+    for b in boxes_per_frame.iter().flatten() {
+        if b.class != ObjectClass::DontCare.as_str() && !config.boxfit.priors.contains_key(&b.class) {
+            *unlisted.entry(b.class.as_str()).or_default() += 1;
+        }
+    }
+    for (class, count) in unlisted {
+        tracing::warn!(
+            "sequence {name}: {count} boxes of class {class:?} have no size prior in [pseudo.boxfit.priors]; they \
+             keep 2D-only labels"
+        );
+    }
     let tracks: Vec<_> = link_tracks(&boxes_per_frame, reconstruction, &config.track2d)
         .into_iter()
         .filter(|t| t.class != ObjectClass::DontCare.as_str())
