@@ -14,9 +14,9 @@ use crate::dataset::DetectionItem;
 /// The validation figures of one epoch (fractions in [0, 1]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ValidationMetrics {
-    /// Waymo-style LET-AP at LET-IoU 0.5, cars.
+    /// Waymo-style LET-AP at LET-IoU 0.5, the mean over the detector's classes.
     pub let_ap: f64,
-    /// Waymo-style 3D AP at IoU 0.5, cars.
+    /// Waymo-style 3D AP at IoU 0.5, the mean over the detector's classes.
     pub ap3d_05: f64,
     /// Frames scored.
     pub frames: usize,
@@ -54,6 +54,16 @@ pub fn detections_to_scored(
                 heatmap_score: d.heatmap_score,
             })
         })
+        .collect()
+}
+
+/// The classes of a detector config as [`ObjectClass`]es (names that are no class name are left out; the stage
+/// configs refuse them).
+pub fn detector_classes(model: &DetectorConfig) -> Vec<ObjectClass> {
+    model
+        .classes
+        .iter()
+        .filter_map(|c| ObjectClass::parse(&c.name))
         .collect()
 }
 
@@ -119,12 +129,13 @@ pub fn predict_items_scored(
     Ok(out)
 }
 
-/// Scores predictions against the items' labels with every `ba2det-eval` metric: cars within `max_distance`
-/// metres.
+/// Scores predictions against the items' labels with every `ba2det-eval` metric: objects of `classes` within
+/// `max_distance` metres.
 pub fn evaluate_items(
     items: &[DetectionItem],
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
+    classes: &[ObjectClass],
 ) -> EvalReport {
     let mut gt: Frames<GtObject> = Frames::new();
     let mut pred: Frames<KittiObject> = Frames::new();
@@ -136,31 +147,35 @@ pub fn evaluate_items(
         );
         pred.insert(key, p.clone());
     }
-    let config = EvalConfig {
+    let mut config = EvalConfig {
         max_distance: Some(max_distance),
-        ..EvalConfig::default().for_class(ObjectClass::Car)
+        ..EvalConfig::default()
     };
+    config.kitti.classes = classes.to_vec();
+    config.waymo.classes = classes.to_vec();
     evaluate(&gt, &pred, &config)
 }
 
-/// Scores predictions against the items' labels: cars within `max_distance` metres.
+/// Scores predictions against the items' labels: objects of `classes` (the detector's, [`detector_classes`])
+/// within `max_distance` metres, each AP the mean over the classes.
 pub fn score(
     items: &[DetectionItem],
     predictions: &[Vec<KittiObject>],
     max_distance: f64,
+    classes: &[ObjectClass],
 ) -> ValidationMetrics {
-    let report = evaluate_items(items, predictions, max_distance);
+    let report = evaluate_items(items, predictions, max_distance, classes);
     let find = |matching: WaymoMatch| {
-        report
-            .waymo
-            .results
+        let per_class: Vec<f64> = classes
             .iter()
-            .find(|r| {
-                r.matching == matching
-                    && (r.iou_threshold - 0.5).abs() < 1e-9
-                    && r.breakdown == ba2det_eval::Breakdown::All
+            .map(|class| {
+                report
+                    .waymo
+                    .get(class, matching, 0.5, &ba2det_eval::Breakdown::All)
+                    .map_or(0.0, |r| r.ap.max(0.0))
             })
-            .map_or(0.0, |r| r.ap.max(0.0))
+            .collect();
+        per_class.iter().sum::<f64>() / per_class.len().max(1) as f64
     };
     ValidationMetrics {
         let_ap: find(WaymoMatch::Let),
@@ -168,5 +183,79 @@ pub fn score(
         frames: report.summary.frames,
         gt_objects: report.summary.gt_objects,
         predictions: report.summary.predictions,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ba2det_geom::{Box2d, Box3d, Dimensions, PinholeCamera};
+    use nalgebra::Point3;
+
+    /// One frame with a car and a bus in view; `predict` says which of the two are detected (perfectly).
+    fn frame_and_predictions(predict: [bool; 2]) -> (DetectionItem, Vec<KittiObject>) {
+        let bus = ObjectClass::parse("Bus").unwrap();
+        let objects: Vec<KittiObject> = [
+            (
+                ObjectClass::Car,
+                Point3::new(-3.0, 1.65, 15.0),
+                Dimensions::new(1.5, 1.6, 3.9),
+            ),
+            (bus, Point3::new(4.0, 1.65, 25.0), Dimensions::new(3.1, 2.5, 12.0)),
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(i, (class, bottom, size))| {
+            let x = 300.0 + 400.0 * i as f64;
+            KittiObject::new_3d(
+                class,
+                Box2d::new(x, 150.0, x + 120.0, 250.0),
+                &Box3d::new(bottom, size, 0.3),
+            )
+        })
+        .collect();
+        let item = DetectionItem {
+            sequence: "0000".into(),
+            frame: 0,
+            image_path: "0000/000000.png".into(),
+            camera: PinholeCamera::kitti(),
+            objects: objects.clone(),
+            headings: Vec::new(),
+        };
+        let predictions = objects
+            .into_iter()
+            .zip(predict)
+            .filter(|(_, p)| *p)
+            .map(|(mut o, _)| {
+                o.score = Some(0.9);
+                o
+            })
+            .collect();
+        (item, predictions)
+    }
+
+    #[test]
+    fn validation_averages_the_ap_over_the_detector_classes_whatever_their_names() {
+        let classes = [ObjectClass::Car, ObjectClass::parse("Bus").unwrap()];
+        let (item, both) = frame_and_predictions([true, true]);
+        let m = score(std::slice::from_ref(&item), &[both], 50.0, &classes);
+        assert!(
+            (m.let_ap - 1.0).abs() < 1e-9 && (m.ap3d_05 - 1.0).abs() < 1e-9,
+            "{m:?}"
+        );
+        let (item, car_only) = frame_and_predictions([true, false]);
+        let m = score(
+            std::slice::from_ref(&item),
+            std::slice::from_ref(&car_only),
+            50.0,
+            &classes,
+        );
+        assert!(
+            (m.let_ap - 0.5).abs() < 1e-9 && (m.ap3d_05 - 0.5).abs() < 1e-9,
+            "{m:?}"
+        );
+        // Scored on cars alone, the same predictions are perfect.
+        let m = score(std::slice::from_ref(&item), &[car_only], 50.0, &classes[..1]);
+        assert!((m.let_ap - 1.0).abs() < 1e-9, "{m:?}");
     }
 }
