@@ -16,7 +16,7 @@ impl Solver<'_> {
     /// The road plane in the camera frame, fitted to the road candidates of every frame (two passes, see
     /// [`GroundFitConfig`]): the camera's height over it (in the reconstruction's unit), the indices of the
     /// points on it, and the number of frames that gave candidates.
-    fn road_in_camera(&self, camera: &PinholeCamera) -> (Option<f64>, Vec<usize>, usize) {
+    fn road_in_camera(&self, camera: &PinholeCamera) -> (Option<Plane>, Vec<usize>, usize) {
         let g: &GroundFitConfig = &self.config.ground_fit;
         let k = &self.k;
         let (w, h) = (f64::from(camera.width), f64::from(camera.height));
@@ -49,7 +49,7 @@ impl Solver<'_> {
                 }
             }
         }
-        let mut height = None;
+        let mut road_plane = None;
         let mut road_points: Vec<usize> = Vec::new();
         if pts.len() >= g.min_candidates {
             let mut depths: Vec<f64> = pts.iter().map(|p| p.z).collect();
@@ -100,12 +100,12 @@ impl Solver<'_> {
                 }
                 // The road normal points up: −y in the camera frame, within 15°.
                 if -plane.normal.y >= g.max_tilt_deg.to_radians().cos() {
-                    height = Some(plane.offset);
+                    road_plane = Some(plane);
                     road_points = inliers.iter().map(|&i| ids[i]).collect();
                 }
             }
         }
-        (height, road_points, frames_used.len())
+        (road_plane, road_points, frames_used.len())
     }
 
     /// Fits the road plane; in the estimate mode scales the reconstruction to put the camera at
@@ -115,7 +115,8 @@ impl Solver<'_> {
         camera: &PinholeCamera,
         stats: &mut SfmStats,
     ) -> (Option<Plane>, ScaleSource) {
-        let (height, mut road_points, frames_used) = self.road_in_camera(camera);
+        let (camera_plane, mut road_points, frames_used) = self.road_in_camera(camera);
+        let height = camera_plane.map(|p| p.offset);
         stats.ground_fits = frames_used;
         stats.frame_height_median = height;
         let mut scale_source = match self.config.pose_mode {
@@ -146,8 +147,21 @@ impl Solver<'_> {
             .map(|p| Point3::from(p.inverse().translation()))
             .next()
             .unwrap_or_else(Point3::origin);
-        let Ok(mut fit) = fit_plane_ransac(&pts, &first_centre, &self.config.ground) else {
-            return (None, scale_source);
+        let band = self.config.ground.inlier_distance;
+        let mut fit = match fit_plane_ransac(&pts, &first_centre, &self.config.ground) {
+            Ok(fit) => fit,
+            // Too few road points in the world frame for their own plane (a few dozen, spread over the video):
+            // the camera-frame plane, which every frame voted for, carried into the world by the poses.
+            Err(_) => {
+                let s = stats.scale_factor.unwrap_or(1.0);
+                let Some(plane) = camera_plane.and_then(|p| self.world_plane(&p, s, &first_centre)) else {
+                    return (None, scale_source);
+                };
+                let inliers = (0..pts.len())
+                    .filter(|&i| plane.signed_distance(&pts[i]).abs() <= band)
+                    .collect();
+                crate::ground::PlaneFit { plane, inliers }
+            }
         };
         let roll_sigma = self.config.ground_fit.roll_sigma_deg.to_radians();
         let lateral = self.poses.iter().flatten().fold(Vector3::zeros(), |a, p| {
@@ -156,7 +170,6 @@ impl Solver<'_> {
         if roll_sigma > 0.0
             && let Some(lateral) = lateral.try_normalize(1e-9)
         {
-            let band = self.config.ground.inlier_distance;
             fit.plane = refine_plane_with_roll_prior(&pts, fit.plane, &lateral, band, roll_sigma);
             fit.inliers = (0..pts.len())
                 .filter(|&i| fit.plane.signed_distance(&pts[i]).abs() <= band)
@@ -177,6 +190,31 @@ impl Solver<'_> {
         cam_heights.sort_by(f64::total_cmp);
         stats.camera_height_m = cam_heights.get(cam_heights.len() / 2).copied();
         (Some(fit.plane), scale_source)
+    }
+
+    /// The road plane of the camera frame (`n·x + d = 0`, before the scale `s` was applied) in the world frame,
+    /// averaged over the registered frames (a car-mounted camera keeps its height and attitude over the road);
+    /// oriented with `towards` on its positive side.
+    fn world_plane(&self, in_camera: &Plane, s: f64, towards: &Point3<f64>) -> Option<Plane> {
+        let (mut normal, mut offsets) = (Vector3::zeros(), Vec::new());
+        for pose in self.poses.iter().flatten() {
+            // n·(R x + t) + d = 0  ⇔  (Rᵀ n)·x + (n·t + d) = 0.
+            let n = pose.rotation().inverse() * in_camera.normal.into_inner();
+            normal += n;
+            offsets.push(in_camera.normal.dot(&pose.translation()) + in_camera.offset * s);
+        }
+        let normal = nalgebra::Unit::try_new(normal, 1e-9)?;
+        offsets.sort_by(f64::total_cmp);
+        let offset = *offsets.get(offsets.len() / 2)?;
+        let plane = Plane { normal, offset };
+        Some(if plane.signed_distance(towards) < 0.0 {
+            Plane {
+                normal: -plane.normal,
+                offset: -plane.offset,
+            }
+        } else {
+            plane
+        })
     }
 
     /// Scales the poses' translations and the points by `s`.
