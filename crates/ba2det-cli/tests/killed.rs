@@ -134,7 +134,8 @@ fn a_detect_killed_at_random_moments_and_run_again_writes_the_bytes_of_an_uninte
 /// The smallest demo that goes through every resume path of the full one: a 3-sequence dataset (2 training, 1
 /// held out) of 30 frames at half size (the smallest synthetic videos that reconstruct), a tiny detector, one retraining round, GT fractions 0 and 1 (the
 /// second run copies the first's reconstructions and its retrain round copies the lba detector).
-const TINY_DEMO: &str = r#"
+const TINY_DEMO: &str = concat!(
+    r#"
 gt_fraction = 0.0
 
 [demo]
@@ -179,44 +180,9 @@ train_frame_step = 2
 val_frame_step = 4
 batch_size = 8
 
-[detector.validation]
-every_epochs = 1
-max_distance = 50.0
-
-[retrain]
-rounds = 1
-batch_size = 8
-write_unfiltered = true
-
-[pseudo.boxfit.agreement]
-silhouette_scale = [0.966, 0.936]
-
-[gba]
-min_complete_objects = 1
-samples_per_object = 2
-epochs = 2
-max_steps = 6
-
-# Every fitted box counts as complete (30 small frames see no car from 30° of directions), so that G_θ trains.
-[pseudo.boxfit.completeness]
-min_view_span_deg = 0.0
-min_points = 0
-min_extent_fraction = 0.0
-min_agreement = 0.0
-
-# The 8-step detector scores low: keep its detections, so that 3D tracking and local BA run.
-[lba.decode]
-score_threshold = 0.02
-
-[lba.refine]
-min_score = 0.0
-
-[retrain.decode]
-score_threshold = 0.02
-
-[retrain.refine]
-min_score = 0.0
-"#;
+"#,
+    include_str!("support/tiny_stages.toml")
+);
 
 #[test]
 fn a_demo_killed_at_random_moments_and_run_again_writes_the_bytes_of_an_uninterrupted_one() {

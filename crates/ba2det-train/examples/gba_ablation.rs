@@ -105,6 +105,13 @@ struct Args {
     /// A run config (TOML, `Ba2detConfig`) to start from instead of the defaults; the other flags apply on top.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Also runs the lba stage (detector on `RUN/pseudo`, 3D tracking, local BA) and scores `RUN/pseudo-lba`;
+    /// its detector's size and steps come from `--config` (e.g. `configs/ba2det_demo.toml`) and `--max-steps`.
+    #[arg(long)]
+    lba: bool,
+    /// Caps the lba detector's optimiser steps (`TrainingConfig::max_steps`).
+    #[arg(long)]
+    max_steps: Option<usize>,
     /// Switches the ground-contact candidates off (`[pseudo.contact] enabled = false`).
     #[arg(long)]
     no_contact: bool,
@@ -360,6 +367,23 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         "  RUN/pseudo, all cars ≤ 50 m: recall {:.3} (static {:.3}, moving {:.3}) at precision {:.3} ({} labels, {} GT)",
         all.recall, all.recall_static, all.recall_moving, all.precision, all.labels, all.gt
     );
+    if args.lba {
+        if let Some(steps) = args.max_steps {
+            config.detector.max_steps = Some(steps);
+        }
+        let t = std::time::Instant::now();
+        ba2det_train::stages::lba::run_lba(&run, &data, &config, &ba2det_train::default_device(), &options)?;
+        let lba = ba2det_eval::labels::label_set_quality(&gt, &layout.lba_labels(), &names, &scoring)?;
+        println!(
+            "  RUN/pseudo-lba, all cars ≤ 50 m: recall {:.3} (static {:.3}, moving {:.3}) at precision {:.3} ({} labels; lba stage {:.0} s)",
+            lba.recall,
+            lba.recall_static,
+            lba.recall_moving,
+            lba.precision,
+            lba.labels,
+            t.elapsed().as_secs_f64()
+        );
+    }
     for class in &classes {
         let boxfit = quality(&data, &names, class, &from_set(layout.boxfit_labels()))?;
         let learned = quality(&data, &names, class, &from_set(layout.gba_labels()))?;

@@ -24,7 +24,8 @@ const BIN: &str = env!("CARGO_BIN_EXE_ba2det-train");
 /// The whole-run config: a 128 × 48 detector trained 2 epochs of 4 steps (a kill in the second resumes from the
 /// first's checkpoint), G_θ 3 steps on every fitted box, tracking and local BA on every detection, one retrain
 /// round. About 5 s a stage on 2 cores.
-const CONFIG: &str = r#"
+const CONFIG: &str = concat!(
+    r#"
 gt_fraction = 0.0
 
 [detector]
@@ -58,44 +59,9 @@ train_frame_step = 2
 val_frame_step = 4
 batch_size = 8
 
-[detector.validation]
-every_epochs = 1
-max_distance = 50.0
-
-[retrain]
-rounds = 1
-batch_size = 8
-write_unfiltered = true
-
-[pseudo.boxfit.agreement]
-silhouette_scale = [0.966, 0.936]
-
-[gba]
-min_complete_objects = 1
-samples_per_object = 2
-epochs = 2
-max_steps = 6
-
-# Every fitted box counts as complete (30 small frames see no car from 30° of directions), so that G_θ trains.
-[pseudo.boxfit.completeness]
-min_view_span_deg = 0.0
-min_points = 0
-min_extent_fraction = 0.0
-min_agreement = 0.0
-
-# The 8-step detector scores low: keep its detections, so that 3D tracking and local BA run.
-[lba.decode]
-score_threshold = 0.02
-
-[lba.refine]
-min_score = 0.0
-
-[retrain.decode]
-score_threshold = 0.02
-
-[retrain.refine]
-min_score = 0.0
-"#;
+"#,
+    include_str!("../../ba2det-cli/tests/support/tiny_stages.toml")
+);
 
 /// A scratch folder with the dataset and the config.
 fn setup(name: &str) -> (PathBuf, PathBuf, PathBuf) {

@@ -165,8 +165,8 @@ pub fn run_to_end(what: &str, command: &mut Command) -> Duration {
     start.elapsed()
 }
 
-/// Starts `command()` `kills` times and kills each (SIGKILL) after a random fraction (5–60 %: the kill runs
-/// use 2 threads, the uninterrupted run that measured `duration` 1) of `duration`, then runs `command()` to the
+/// Starts `command()` `kills` times and kills each (SIGKILL) after a random fraction (5–60 %, the first 5–30 %:
+/// the kill runs use 2 threads, the uninterrupted run that measured `duration` 1) of `duration`, then runs `command()` to the
 /// end. Panics when no start was still running at its kill (the test would show nothing).
 pub fn kill_and_rerun(
     what: &str,
@@ -177,7 +177,10 @@ pub fn kill_and_rerun(
 ) -> usize {
     let mut killed = 0;
     for i in 0..kills {
-        let fraction = 0.05 + 0.55 * uniform(seed, i as u64);
+        // The first start must be killed for the test to show anything, and on 2 threads it may run twice as
+        // fast as the measured 1-thread run (or faster when the machine quietens): it gets 5–30 %.
+        let spread = if i == 0 { 0.25 } else { 0.55 };
+        let fraction = 0.05 + spread * uniform(seed, i as u64);
         let mut child = command().spawn().unwrap();
         std::thread::sleep(duration.mul_f64(fraction));
         if child.try_wait().unwrap().is_none() {
