@@ -153,8 +153,16 @@ impl Solver<'_> {
             // Too few road points in the world frame for their own plane (a few dozen, spread over the video):
             // the camera-frame plane, which every frame voted for, carried into the world by the poses.
             Err(_) => {
+                // Only where the camera-frame plane can be checked: known poses, the camera at its configured
+                // height over it (±5 %) and the plane within 1.5° of level (a plane from a few points of a short
+                // video can be pitched by a degree, which moves a car 30 m ahead by 0.5 m in height).
+                let trusted = camera_plane.filter(|p| {
+                    self.config.pose_mode == PoseMode::Given
+                        && (p.offset / self.config.camera_height_m - 1.0).abs() <= 0.05
+                        && -p.normal.y >= 1.5f64.to_radians().cos()
+                });
                 let s = stats.scale_factor.unwrap_or(1.0);
-                let Some(plane) = camera_plane.and_then(|p| self.world_plane(&p, s, &first_centre)) else {
+                let Some(plane) = trusted.and_then(|p| self.world_plane(&p, s, &first_centre)) else {
                     return (None, scale_source);
                 };
                 let inliers = (0..pts.len())
