@@ -166,7 +166,7 @@ pub fn fit_track(
     // occluded ones, and then on hidden bottoms (they bound the distance from above).
     let mut guesses = guess_all(false, false);
     let ground_contacts = guesses.iter().flatten().count();
-    if guesses.iter().flatten().count() < config.min_boxes.max(1) {
+    if ground_contacts < config.min_boxes.max(1) {
         guesses = guess_all(true, false);
     }
     if guesses.iter().flatten().count() < config.min_boxes.max(1) {

@@ -14,8 +14,8 @@ use super::solver::Solver;
 
 impl Solver<'_> {
     /// The road plane in the camera frame, fitted to the road candidates of every frame (two passes, see
-    /// [`GroundFitConfig`]): the camera's height over it (in the reconstruction's unit), the indices of the
-    /// points on it, and the number of frames that gave candidates.
+    /// [`GroundFitConfig`]): the plane (its offset is the camera's height over it, in the reconstruction's unit),
+    /// the indices of the points on it, and the number of frames that gave candidates.
     fn road_in_camera(&self, camera: &PinholeCamera) -> (Option<Plane>, Vec<usize>, usize) {
         let g: &GroundFitConfig = &self.config.ground_fit;
         let k = &self.k;
