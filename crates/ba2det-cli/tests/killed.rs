@@ -151,30 +151,6 @@ sequences = 3
 frames = 30
 scale = 0.5
 
-[detector]
-epochs = 2
-seed = 7
-
-[detector.model]
-input_width = 128
-input_height = 48
-neck_channels = 16
-head_channels = 16
-depth_reference = 20.0
-
-[detector.model.backbone]
-stem_channels = 8
-stage_channels = [16, 32, 32]
-blocks_per_stage = [1, 1, 1]
-
-[[detector.model.classes]]
-name = "Car"
-prior_hwl = [1.53, 1.63, 3.88]
-
-[detector.optimizer]
-learning_rate = 1e-3
-warmup_steps = 2
-
 [detector.data]
 train_frame_step = 2
 val_frame_step = 4

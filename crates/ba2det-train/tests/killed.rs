@@ -28,30 +28,6 @@ const CONFIG: &str = concat!(
     r#"
 gt_fraction = 0.0
 
-[detector]
-epochs = 2
-seed = 7
-
-[detector.model]
-input_width = 128
-input_height = 48
-neck_channels = 16
-head_channels = 16
-depth_reference = 20.0
-
-[detector.model.backbone]
-stem_channels = 8
-stage_channels = [16, 32, 32]
-blocks_per_stage = [1, 1, 1]
-
-[[detector.model.classes]]
-name = "Car"
-prior_hwl = [1.53, 1.63, 3.88]
-
-[detector.optimizer]
-learning_rate = 1e-3
-warmup_steps = 2
-
 [detector.data]
 train_sequences = ["0000", "0001"]
 val_sequences = ["0002"]
