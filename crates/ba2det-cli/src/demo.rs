@@ -74,15 +74,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     for d in report.final_detectors() {
         match &d.metrics {
-            Some(m) => println!(
-                "{:>5.0} % 3D GT ({}): 3D AP@0.5 {:.1}  LET-AP {:.1}  LET-APL {:.1}  LET-APH {:.1}",
-                100.0 * d.gt_fraction,
-                d.detector,
-                100.0 * m.ap3d_05,
-                100.0 * m.let_ap,
-                100.0 * m.let_apl,
-                100.0 * m.let_aph
-            ),
+            Some(m) => {
+                let ratio = match report.ratio_to_full(d) {
+                    _ if (d.gt_fraction - 1.0).abs() < 1e-12 => String::new(),
+                    Some((l, a)) => format!(
+                        "  = {l:.2} of the 100 % GT LET-AP, {} of its 3D AP@0.5",
+                        a.map_or("–".into(), |a| format!("{a:.2}"))
+                    ),
+                    None => "  (ratio to 100 % GT: noise)".into(),
+                };
+                println!(
+                    "{:>5.0} % 3D GT ({}): 3D AP@0.5 {:.1}  LET-AP {:.1}  LET-APL {:.1}  LET-APH {:.1}{ratio}",
+                    100.0 * d.gt_fraction,
+                    d.detector,
+                    100.0 * m.ap3d_05,
+                    100.0 * m.let_ap,
+                    100.0 * m.let_apl,
+                    100.0 * m.let_aph
+                )
+            }
             None => println!(
                 "{:>5.0} % 3D GT ({}): missing: {}",
                 100.0 * d.gt_fraction,

@@ -107,6 +107,28 @@ impl DemoReport {
             .collect()
     }
 
+    /// The final detector of the fully supervised run (100 % 3D GT), when it has figures.
+    fn full_supervision(&self) -> Option<DetectorMetrics> {
+        self.final_detectors()
+            .into_iter()
+            .find(|d| (d.gt_fraction - 1.0).abs() < 1e-12)
+            .and_then(|d| d.metrics.clone())
+    }
+
+    /// `d`'s LET-AP and 3D AP@0.5 as fractions of the fully supervised run's final detector: `None` when either
+    /// has no figures or the fully supervised detector is below [`NOISE_LET_AP`] (a ratio of noise); a 3D AP
+    /// ratio of `None` inside when its 3D AP@0.5 is 0.
+    pub fn ratio_to_full(&self, d: &DetectorRow) -> Option<(f64, Option<f64>)> {
+        let reference = self.full_supervision()?;
+        let m = d.metrics.as_ref()?;
+        (reference.let_ap >= NOISE_LET_AP).then(|| {
+            (
+                m.let_ap / reference.let_ap,
+                (reference.ap3d_05 > 0.0).then(|| m.ap3d_05 / reference.ap3d_05),
+            )
+        })
+    }
+
     /// The report as markdown.
     pub fn to_markdown(&self) -> String {
         let mut s = String::new();
@@ -119,24 +141,21 @@ impl DemoReport {
             self.held_out, self.max_distance
         );
         let finals = self.final_detectors();
-        let reference = finals
-            .iter()
-            .find(|d| (d.gt_fraction - 1.0).abs() < 1e-12)
-            .and_then(|d| d.metrics.clone());
+        let reference = self.full_supervision();
         let _ = writeln!(
             s,
-            "| 3D GT | GT videos | detector | 3D AP@0.5 | LET-AP | LET-APL | LET-APH | LET-AP / 100 % GT |"
+            "| 3D GT | GT videos | detector | 3D AP@0.5 | LET-AP | LET-APL | LET-APH | LET-AP / 100 % GT | 3D AP@0.5 / 100 % GT |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
         for d in &finals {
-            let ratio = match (&d.metrics, &reference) {
-                (Some(m), Some(r)) if r.let_ap >= NOISE_LET_AP => format!("{:.2}", m.let_ap / r.let_ap),
-                (Some(_), Some(_)) => "noise".into(),
-                _ => "–".into(),
+            let (let_ratio, ap_ratio) = match (self.ratio_to_full(d), &d.metrics, &reference) {
+                (Some((l, a)), _, _) => (format!("{l:.2}"), a.map_or("–".into(), |a| format!("{a:.2}"))),
+                (None, Some(_), Some(_)) => ("noise".into(), "noise".into()),
+                _ => ("–".into(), "–".into()),
             };
             let _ = writeln!(
                 s,
-                "| {:.0} % | {}/{} | {} | {} | {ratio} |",
+                "| {:.0} % | {}/{} | {} | {} | {let_ratio} | {ap_ratio} |",
                 100.0 * d.gt_fraction,
                 d.gt_sequences.0,
                 d.gt_sequences.1,

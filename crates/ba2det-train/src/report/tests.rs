@@ -83,10 +83,16 @@ fn the_markdown_has_the_headline_ratio_and_names_missing_detectors() {
     );
     let md = report.to_markdown();
     assert!(
-        md.contains("| 0 % | 0/10 | lba | 10.0 | 20.0 | 20.0 | 30.0 | 0.50 |"),
+        md.contains("| 0 % | 0/10 | lba | 10.0 | 20.0 | 20.0 | 30.0 | 0.50 | 1.00 |"),
         "{md}"
     );
     assert!(md.contains("missing: the retrain stage is not built yet"), "{md}");
+    assert_eq!(report.ratio_to_full(finals[0]), Some((0.5, Some(1.0))));
+    // Below the noise floor there is no ratio.
+    let mut weak = report.clone();
+    weak.detectors[2].metrics = Some(metrics(0.01));
+    assert_eq!(weak.ratio_to_full(weak.final_detectors()[0]), None);
+    assert!(weak.to_markdown().contains("| noise | noise |"));
 }
 
 #[test]
