@@ -4,7 +4,8 @@
 //! ba2det-cli demo [--config configs/ba2det_demo.toml] [--out runs/demo] [--quick] [--fresh]
 //! ```
 //!
-//! Generates the synthetic dataset, runs gba → lba → retrain at 0 %, 10 % and 100 % 3D ground truth, scores
+//! Generates the synthetic dataset, runs gba → lba → retrain at each of the config's 3D ground-truth fractions
+//! (the built-in demo and the benchmark: 0 % and 100 %), scores
 //! every detector on held-out sequences and every stage's pseudo labels against the hidden ground truth, and
 //! writes `OUT/report.md`, `OUT/metrics.json` and pictures (see `ba2det_train::demo`). Without `--config` the
 //! demo config built into the binary is used (`configs/ba2det_demo.toml`; with `--quick`,
