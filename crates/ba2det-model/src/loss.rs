@@ -134,10 +134,8 @@ impl DetectionTargets {
             vec![0.0f32; b * m * 3],
         );
         let (mut alpha, mut alpha_flipped) = (vec![0.0f64; b * m], vec![0.0f64; b * m]);
-        let mut peaks = 0usize;
         for (bi, t) in images.iter().enumerate() {
             heatmap.extend_from_slice(&t.heatmap);
-            peaks += t.heatmap.iter().filter(|&&v| v >= 1.0).count();
             for (mi, o) in t.objects.iter().enumerate() {
                 let i = bi * m + mi;
                 indices[i] = (o.cell[1] * w + o.cell[0]) as i64;
@@ -154,15 +152,15 @@ impl DetectionTargets {
                 }
             }
         }
-        let sum = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>().max(1.0);
+        let [num_peaks, num_2d, num_3d] = Self::normalisers(images);
         let t2 = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, m]), device);
         let t3 = |v: Vec<f32>, k: usize| Tensor::<3>::from_data(TensorData::new(v, [b, m, k]), device);
         Self {
             heatmap: Tensor::from_data(TensorData::new(heatmap, [b, c, h, w]), device),
             indices: Tensor::from_data(TensorData::new(indices, [b, m]), device),
-            num_2d: sum(&mask_2d),
-            num_3d: sum(&mask_3d),
-            num_peaks: (peaks as f64).max(1.0),
+            num_2d,
+            num_3d,
+            num_peaks,
             mask_2d: t2(mask_2d),
             mask_3d: t2(mask_3d),
             modulo_pi: t2(modulo_pi),
@@ -173,6 +171,40 @@ impl DetectionTargets {
             orientation: OrientationTargets::from_alphas(&alpha, b, m, device),
             orientation_flipped: OrientationTargets::from_alphas(&alpha_flipped, b, m, device),
         }
+    }
+
+    /// The targets of `shard`, a part of `batch`, divided by `batch`'s counts ([`Self::num_peaks`],
+    /// [`Self::num_2d`], [`Self::num_3d`]) instead of its own: every loss term is a sum over cells or objects
+    /// divided by such a count, so the losses of a batch's shards sum to the loss of the whole batch (where the
+    /// network treats images independently, i.e. up to batch norm's batch statistics). Data-parallel training
+    /// sums the shards' gradients.
+    ///
+    /// # Panics
+    /// As [`Self::from_images`].
+    pub fn from_shard_of<'a>(
+        shard: &[ImageTargets],
+        batch: impl IntoIterator<Item = &'a ImageTargets>,
+        device: &Device,
+    ) -> Self {
+        let [num_peaks, num_2d, num_3d] = Self::normalisers(batch);
+        Self {
+            num_peaks,
+            num_2d,
+            num_3d,
+            ..Self::from_images(shard, device)
+        }
+    }
+
+    /// `[num_peaks, num_2d, num_3d]` of `images`: heatmap peaks, objects, 3D-supervised objects, each at
+    /// least 1.
+    fn normalisers<'a>(images: impl IntoIterator<Item = &'a ImageTargets>) -> [f64; 3] {
+        let (mut peaks, mut objects, mut objects_3d) = (0usize, 0usize, 0usize);
+        for t in images {
+            peaks += t.heatmap.iter().filter(|&&v| v >= 1.0).count();
+            objects += t.objects.len();
+            objects_3d += t.objects.iter().filter(|o| o.assignment.supervises_3d()).count();
+        }
+        [peaks, objects, objects_3d].map(|n| (n as f64).max(1.0))
     }
 }
 
