@@ -325,6 +325,27 @@ impl DetectionBatcher {
             targets: DetectionTargets::from_images(&targets, device),
         })
     }
+
+    /// The tensors of `shard`, a part of `batch`, on `device`, with the loss divided by `batch`'s counts
+    /// ([`DetectionTargets::from_shard_of`]): the shards' losses, and so their gradients, sum to the batch's.
+    ///
+    /// # Errors
+    /// As [`Self::batch`].
+    pub fn shard(
+        &self,
+        shard: &[LoadedItem],
+        batch: &[LoadedItem],
+        device: &Device,
+    ) -> Result<DetectionBatch, TrainError> {
+        let values: Vec<Vec<f32>> = shard.iter().map(|i| i.values.clone()).collect();
+        let images = batch_tensor(&values, self.model.input_width, self.model.input_height, device)?;
+        let targets: Vec<ImageTargets> = shard.iter().map(|i| i.targets.clone()).collect();
+        Ok(DetectionBatch {
+            images,
+            cameras: shard.iter().map(|i| i.camera).collect(),
+            targets: DetectionTargets::from_shard_of(&targets, batch.iter().map(|i| &i.targets), device),
+        })
+    }
 }
 
 /// Loads the training batches of one epoch — `order` (indices into `items`) in chunks of `batch_size`, item

@@ -185,6 +185,10 @@ pub struct TrainingConfig {
     pub seed: u64,
     /// Stop after this many optimiser steps in total (`None`: run every epoch); for smoke tests.
     pub max_steps: Option<usize>,
+    /// Devices each batch is split over (data-parallel, [`crate::data_parallel`]): 1 trains on the one device;
+    /// N > 1 runs burn's multi-device step on the first N GPUs of the backend, or N workers on a CPU backend's
+    /// one device. Batch norm sees each device's shard, so N changes the result slightly.
+    pub devices: usize,
 }
 
 impl Default for TrainingConfig {
@@ -197,6 +201,7 @@ impl Default for TrainingConfig {
             epochs: 10,
             seed: 7,
             max_steps: None,
+            devices: 1,
         }
     }
 }
@@ -258,6 +263,9 @@ impl TrainingConfig {
         }
         if self.epochs == 0 {
             return Err("epochs must be positive".into());
+        }
+        if self.devices == 0 {
+            return Err("devices must be positive, got 0".into());
         }
         let o = &self.optimizer;
         let a = &self.data.augment;

@@ -45,6 +45,9 @@ pub enum TrainError {
         /// The newest checkpoint written before it.
         last_checkpoint: Option<PathBuf>,
     },
+    /// A worker of a data-parallel step failed on its device (burn's message, naming the device).
+    #[error("data-parallel training: {0}")]
+    Device(String),
     /// A step of the pipeline crate failed (opening or reconstructing a sequence, clustering and box fitting);
     /// its message names the file or sequence.
     #[error(transparent)]

@@ -16,6 +16,7 @@
 pub mod batcher;
 pub mod config;
 pub mod curves;
+pub mod data_parallel;
 pub mod dataset;
 pub mod demo;
 pub mod detect;
@@ -30,7 +31,7 @@ pub mod validation;
 
 /// The device of the backend the binary was built with: the first enabled of cuda, wgpu, flex, ndarray (burn's
 /// priority order; the `BURN_DEVICE` environment variable may pick another enabled one). The one place a
-/// device is chosen.
+/// device is chosen; [`data_parallel::training_devices`] adds the others of its kind for `devices = N`.
 pub fn default_device() -> burn::prelude::Device {
     burn::prelude::Device::default()
 }

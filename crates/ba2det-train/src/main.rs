@@ -6,6 +6,7 @@
 //! cargo run --release -p ba2det-train -- --stage gba|lba|retrain|all --config configs/ba2det_cpu_synth.toml \
 //!     --data DIR --run RUN [--gt-fraction F] [--rounds R] [--fresh]
 //! cargo run --release -p ba2det-train -- --stage gba --shard I/N …   (one of N jobs; then once without --shard)
+//! cargo run --release -p ba2det-train -- --stage supervised … --devices 2   (each batch split over 2 devices)
 //! ```
 //! `--data` is a KITTI tracking-layout folder or a KITTI raw drive folder (`DATE/DATE_drive_NNNN_sync`).
 //! The backend is a cargo feature: `flex` (CPU, default), `ndarray`, `wgpu`, `cuda` (NVIDIA GPU, device 0; with
@@ -48,6 +49,11 @@ struct Cli {
     /// Override the config's number of optimiser steps (smoke tests).
     #[arg(long)]
     max_steps: Option<usize>,
+    /// Split each detector training batch over N devices (burn's multi-device step; overrides the config's
+    /// `devices`, `detector.devices` in a whole-run config): the first N GPUs of a GPU backend, or N workers on
+    /// a CPU backend's one device.
+    #[arg(long)]
+    devices: Option<usize>,
     /// Semi-supervised mode: use the 3D ground truth of this fraction of the training videos (overrides the
     /// config's `gt_fraction`).
     #[arg(long)]
@@ -104,6 +110,9 @@ fn unused_flags(cli: &Cli) -> Vec<&'static str> {
     if cli.stage == Stage::Gba && cli.max_steps.is_some() {
         unused.push("--max-steps");
     }
+    if cli.stage == Stage::Gba && cli.devices.is_some() {
+        unused.push("--devices");
+    }
     unused
 }
 
@@ -136,6 +145,9 @@ fn run(cli: &Cli) -> anyhow::Result<()> {
     }
     if cli.max_steps.is_some() {
         config.detector.max_steps = cli.max_steps;
+    }
+    if let Some(n) = cli.devices {
+        config.detector.devices = n;
     }
     file.validate()
         .map_err(|reason| anyhow::anyhow!("config {}: {reason}", cli.config.display()))?;
@@ -182,6 +194,9 @@ fn supervised(cli: &Cli) -> anyhow::Result<()> {
     let mut config = TrainingConfig::from_toml_file(&cli.config)?;
     if cli.max_steps.is_some() {
         config.max_steps = cli.max_steps;
+    }
+    if let Some(n) = cli.devices {
+        config.devices = n;
     }
     let options = TrainOptions {
         resume: cli.resume,

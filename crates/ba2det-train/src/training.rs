@@ -49,6 +49,7 @@ use crate::TrainError;
 use crate::batcher::{DetectionBatch, DetectionBatcher, for_each_batch};
 use crate::config::{OptimizerConfig, TrainingConfig};
 use crate::curves::{Series, read_csv_rows, write_csv, write_curves_png};
+use crate::data_parallel::DataParallel;
 use crate::dataset::{DetectionDataset, split_sequences};
 use crate::validation::{ValidationMetrics, predict_items, score};
 
@@ -217,6 +218,22 @@ pub fn train_detector(
     );
 
     let train_device = device.clone().autodiff();
+    let devices = crate::data_parallel::training_devices(device, config.devices).map_err(|reason| {
+        TrainError::Config {
+            path: config_path.clone(),
+            reason,
+        }
+    })?;
+    // One device: the plain step below. Several: burn's multi-device step (`crate::data_parallel`).
+    let parallel =
+        (devices.len() > 1).then(|| DataParallel::new(devices.into_iter().map(Device::autodiff).collect()));
+    if let Some(p) = &parallel {
+        tracing::info!(
+            "each batch is split over {} devices: {:?}",
+            p.devices().len(),
+            p.devices()
+        );
+    }
     let latest_path = run.join(CHECKPOINTS_DIR).join("latest.json");
     let mut optim = optimizer(&config.optimizer);
     let (mut model, first_epoch, mut step, mut last_checkpoint, mut validation) =
@@ -320,12 +337,17 @@ pub fn train_detector(
                 if loaded.is_empty() {
                     return Ok(true);
                 }
-                let batch = batcher.batch(&loaded, &train_device)?;
                 let lr = config.optimizer.learning_rate_at(step, total_steps);
                 let taken = current
                     .take()
                     .unwrap_or_else(|| unreachable!("the model is put back"));
-                let (stepped, values) = train_step(taken, &mut optim, &batch, &config.model, lr);
+                let (stepped, values) = match &parallel {
+                    Some(p) => p.step(taken, &mut optim, &batcher, &loaded, &config.model, lr)?,
+                    None => {
+                        let batch = batcher.batch(&loaded, &train_device)?;
+                        train_step(taken, &mut optim, &batch, &config.model, lr)
+                    }
+                };
                 current = Some(stepped);
                 if values.iter().any(|v| !v.is_finite()) {
                     return Err(TrainError::NonFiniteLoss {
