@@ -6,6 +6,7 @@ use burn::nn::{BatchNorm, BatchNormConfig, PaddingConfig2d, Relu};
 use burn::prelude::*;
 
 use crate::config::BackboneConfig;
+use crate::conv::{ConvAlgorithm, forward_conv};
 
 /// A 3×3 (or 1×1) convolution, batch norm and optional ReLU.
 #[derive(Config, Debug)]
@@ -26,6 +27,9 @@ pub struct ConvBnConfig {
     /// Batch-norm momentum.
     #[config(default = 0.1)]
     pub momentum: f64,
+    /// How the convolution is computed.
+    #[config(default = "ConvAlgorithm::Burn")]
+    pub conv_algorithm: ConvAlgorithm,
 }
 
 impl ConvBnConfig {
@@ -52,6 +56,7 @@ impl ConvBnConfig {
             relu: self.relu,
             activation: Relu::new(),
             fused: false,
+            conv_algorithm: self.conv_algorithm,
         }
     }
 }
@@ -68,6 +73,8 @@ pub struct ConvBn {
     /// so that `norm` is skipped.
     #[module(skip)]
     fused: bool,
+    #[module(skip)]
+    conv_algorithm: ConvAlgorithm,
 }
 
 impl ConvBn {
@@ -75,7 +82,7 @@ impl ConvBn {
     /// - input `[batch, channels_in, H, W]`
     /// - output `[batch, channels_out, H / stride, W / stride]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let x = self.conv.forward(x); // [batch, channels_out, H/stride, W/stride]
+        let x = forward_conv(&self.conv, x, self.conv_algorithm); // [batch, channels_out, H/stride, W/stride]
         let x = if self.fused { x } else { self.norm.forward(x) };
         if self.relu { self.activation.forward(x) } else { x }
     }
@@ -107,6 +114,7 @@ impl ConvBn {
             relu: self.relu,
             activation: Relu::new(),
             fused: true,
+            conv_algorithm: self.conv_algorithm,
         }
     }
 }
@@ -124,6 +132,9 @@ pub struct BasicBlockConfig {
     /// Batch-norm momentum.
     #[config(default = 0.1)]
     pub momentum: f64,
+    /// How the convolutions are computed.
+    #[config(default = "ConvAlgorithm::Burn")]
+    pub conv_algorithm: ConvAlgorithm,
 }
 
 impl BasicBlockConfig {
@@ -134,6 +145,7 @@ impl BasicBlockConfig {
                 .with_stride(stride)
                 .with_relu(relu)
                 .with_momentum(self.momentum)
+                .with_conv_algorithm(self.conv_algorithm)
                 .init(device)
         };
         let projection = (self.stride != 1 || self.channels_in != self.channels_out).then(|| {
@@ -142,6 +154,7 @@ impl BasicBlockConfig {
                 .with_stride(self.stride)
                 .with_relu(false)
                 .with_momentum(self.momentum)
+                .with_conv_algorithm(self.conv_algorithm)
                 .init(device)
         });
         BasicBlock {
@@ -192,7 +205,7 @@ impl BackboneConfig {
     /// # Panics
     /// If `stage_channels` and `blocks_per_stage` differ in length or are empty (checked by
     /// [`crate::DetectorConfig::validate`]).
-    pub fn init(&self, momentum: f64, device: &Device) -> Backbone {
+    pub fn init(&self, momentum: f64, conv_algorithm: ConvAlgorithm, device: &Device) -> Backbone {
         assert!(
             !self.stage_channels.is_empty() && self.stage_channels.len() == self.blocks_per_stage.len(),
             "BackboneConfig: stage_channels {:?} and blocks_per_stage {:?} must be non-empty and of equal length",
@@ -202,6 +215,7 @@ impl BackboneConfig {
         let stem = ConvBnConfig::new(3, self.stem_channels)
             .with_stride(2)
             .with_momentum(momentum)
+            .with_conv_algorithm(conv_algorithm)
             .init(device);
         let mut stages = Vec::new();
         let mut cin = self.stem_channels;
@@ -213,6 +227,7 @@ impl BackboneConfig {
                     BasicBlockConfig::new(cin, cout)
                         .with_stride(stride)
                         .with_momentum(momentum)
+                        .with_conv_algorithm(conv_algorithm)
                         .init(device),
                 );
                 cin = cout;

@@ -6,6 +6,21 @@
 use serde::{Deserialize, Serialize};
 
 use crate::ModelError;
+use crate::conv::ConvAlgorithm;
+
+/// How the separate heads' 3×3 convolutions are computed; the network, its weights and its outputs are the
+/// same either way (to rounding).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadBatching {
+    /// Their weights stacked into one convolution to `6 · head_channels` channels, whose output is split
+    /// back into the heads: the input is unpacked once instead of six times, and the matrix multiplies are
+    /// six times wider.
+    #[default]
+    Stacked,
+    /// Each head runs its own convolution (the path before stacking).
+    PerHead,
+}
 
 /// One detected class and its mean 3D size, the prior the dimension head predicts a log-residual to.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -122,6 +137,11 @@ pub struct DetectorConfig {
     /// sequences (every 4th frame, batch 8), validation LET-AP@0.5 on 0008–0009 was 0.006 against 0.070 for
     /// separate heads after 132 steps and 0.144 against 0.231 after 264.
     pub shared_head: bool,
+    /// How the separate heads' 3×3 convolutions are computed (no effect with [`Self::shared_head`]).
+    pub head_batching: HeadBatching,
+    /// How every convolution of the backbone, neck and heads is computed ([`ConvAlgorithm`]); the same
+    /// values either way (to rounding).
+    pub conv_algorithm: ConvAlgorithm,
     /// Give the heads each output cell's viewing ray (`(u − cx) / fx`, `(v − cy) / fy` of the cell centre, from
     /// the image's intrinsics) as two extra input channels. The observation angle α the orientation head
     /// predicts is `ry − azimuth`; without the ray a translation-invariant network must read the azimuth from
@@ -159,6 +179,8 @@ impl Default for DetectorConfig {
             neck_channels: 64,
             head_channels: 64,
             shared_head: false,
+            head_batching: HeadBatching::default(),
+            conv_algorithm: ConvAlgorithm::default(),
             ray_input: true,
             truncated_3d: true,
             depth_reference: 20.0,

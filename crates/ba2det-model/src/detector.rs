@@ -6,10 +6,11 @@ use burn::nn::conv::Conv2d;
 use burn::prelude::*;
 
 use crate::backbone::Backbone;
-use crate::config::DetectorConfig;
+use crate::config::{DetectorConfig, HeadBatching};
+use crate::conv::{ConvAlgorithm, forward_conv};
 use crate::head::{
     BOX2D_CHANNELS, DEPTH_CHANNELS, DIMENSION_CHANNELS, DetectorOutput, HEATMAP_PRIOR_BIAS, Head, HeadConfig,
-    OFFSET_CHANNELS, ORIENTATION_CHANNELS, hidden_conv,
+    OFFSET_CHANNELS, ORIENTATION_CHANNELS, forward_stacked, hidden_conv,
 };
 use crate::input::{RAY_CHANNELS, ray_map};
 use crate::neck::{Neck, NeckConfig};
@@ -29,6 +30,7 @@ impl DetectorConfig {
             HeadConfig::new(head_in, self.head_channels, out)
                 .with_bias_init(bias)
                 .with_own_hidden(!self.shared_head)
+                .with_conv_algorithm(self.conv_algorithm)
                 .init(device)
         };
         Detector {
@@ -37,9 +39,12 @@ impl DetectorConfig {
                 .then(|| hidden_conv(head_in, self.head_channels, device)),
             activation: Relu::new(),
             ray_input: self.ray_input,
-            backbone: self.backbone.init(m, device),
+            head_batching: self.head_batching,
+            conv_algorithm: self.conv_algorithm,
+            backbone: self.backbone.init(m, self.conv_algorithm, device),
             neck: NeckConfig::new(self.backbone.stage_channels.clone(), self.neck_channels)
                 .with_momentum(m)
+                .with_conv_algorithm(self.conv_algorithm)
                 .init(device),
             heatmap: head(self.num_classes(), HEATMAP_PRIOR_BIAS),
             box2d: head(BOX2D_CHANNELS, 0.0),
@@ -62,6 +67,12 @@ pub struct Detector {
     /// Whether the heads see the cells' viewing rays ([`DetectorConfig::ray_input`]).
     #[module(skip)]
     ray_input: bool,
+    /// How the separate heads' 3×3 convolutions run ([`DetectorConfig::head_batching`]).
+    #[module(skip)]
+    head_batching: HeadBatching,
+    /// How the trunk's convolution runs ([`DetectorConfig::conv_algorithm`]).
+    #[module(skip)]
+    conv_algorithm: ConvAlgorithm,
     heatmap: Head,
     box2d: Head,
     offset: Head,
@@ -111,9 +122,30 @@ impl Detector {
             x
         };
         let x = match &self.trunk {
-            Some(trunk) => self.activation.forward(trunk.forward(x)), // [batch, head_channels, H/4, W/4]
+            Some(trunk) => self
+                .activation
+                .forward(forward_conv(trunk, x, self.conv_algorithm)), // [batch, head_channels, H/4, W/4]
             None => x,
         };
+        if self.trunk.is_none() && self.head_batching == HeadBatching::Stacked {
+            let heads = [
+                &self.heatmap,
+                &self.box2d,
+                &self.offset,
+                &self.depth,
+                &self.dimensions,
+                &self.orientation,
+            ];
+            let [heatmap, box2d, offset, depth, dimensions, orientation] = forward_stacked(heads, x); // [batch, c_i, H/4, W/4]
+            return DetectorOutput {
+                heatmap,
+                box2d,
+                offset,
+                depth,
+                dimensions,
+                orientation,
+            };
+        }
         DetectorOutput {
             heatmap: self.heatmap.forward(x.clone()), // [batch, classes, H/4, W/4]
             box2d: self.box2d.forward(x.clone()),     // [batch, 4, H/4, W/4]
@@ -229,6 +261,99 @@ pub(crate) mod tests {
                 diff <= 1e-4 * scale,
                 "{name}: max difference {diff} at scale {scale}"
             );
+        }
+    }
+
+    /// Stacking the heads' 3×3 convolutions ([`HeadBatching::Stacked`]) and the im2col convolution
+    /// ([`ConvAlgorithm::Im2col`]) change how the network is computed, not what: weights saved from the
+    /// per-head, burn-convolution detector (the layout checkpoints of earlier versions have) load into each
+    /// variant, which gives the same outputs and the same gradients of every parameter.
+    #[test]
+    fn stacked_heads_and_im2col_give_the_per_head_outputs_and_gradients() {
+        let device = Device::default().autodiff();
+        let base = DetectorConfig {
+            input_width: 64,
+            input_height: 32,
+            head_batching: HeadBatching::PerHead,
+            conv_algorithm: ConvAlgorithm::Burn,
+            ..DetectorConfig::default()
+        };
+        device.seed(5);
+        let reference = base.init(&device);
+        let images = Tensor::random(
+            [2, 3, 32, 64],
+            burn::tensor::Distribution::Normal(0.5, 2.0),
+            &device,
+        );
+        let loss = |model: &Detector| {
+            let out = model.forward(images.clone(), &[camera(); 2]);
+            // A loss reaching every head, weighted so that no two heads' gradients cancel.
+            let loss = out.heatmap.clone().sum()
+                + out.box2d.clone().powi_scalar(2).sum()
+                + out.offset.clone().sum() * 3.0
+                + out.depth.clone().powi_scalar(2).sum() * 0.5
+                + out.dimensions.clone().sum() * 2.0
+                + out.orientation.clone().powi_scalar(2).sum();
+            (out, loss)
+        };
+        let (out0, loss0) = loss(&reference);
+        let grads0 = loss0.backward();
+        let weights0 = [
+            reference.heatmap.hidden.as_ref().map(|c| c.weight.grad(&grads0)),
+            reference
+                .orientation
+                .hidden
+                .as_ref()
+                .map(|c| c.weight.grad(&grads0)),
+            Some(reference.depth.output.weight.grad(&grads0)),
+        ];
+        for (head_batching, conv_algorithm) in [
+            (HeadBatching::Stacked, ConvAlgorithm::Burn),
+            (HeadBatching::PerHead, ConvAlgorithm::Im2col),
+            (HeadBatching::Stacked, ConvAlgorithm::Im2col),
+        ] {
+            let what = format!("{head_batching:?}, {conv_algorithm:?}");
+            let config = DetectorConfig {
+                head_batching,
+                conv_algorithm,
+                ..base.clone()
+            };
+            device.seed(99); // other initial weights, replaced by the reference's
+            let model = config.init(&device).load_record(reference.clone().into_record());
+            let (out, loss) = loss(&model);
+            for (name, a, b) in [
+                ("heatmap", &out0.heatmap, &out.heatmap),
+                ("box2d", &out0.box2d, &out.box2d),
+                ("offset", &out0.offset, &out.offset),
+                ("depth", &out0.depth, &out.depth),
+                ("dimensions", &out0.dimensions, &out.dimensions),
+                ("orientation", &out0.orientation, &out.orientation),
+            ] {
+                let scale = (a.clone().abs().max().into_scalar::<f32>() as f64).max(1e-6);
+                let diff = (a.clone() - b.clone()).abs().max().into_scalar::<f32>() as f64;
+                assert!(
+                    diff <= 1e-5 * scale,
+                    "{what}: {name} differs by {diff} at scale {scale}"
+                );
+            }
+            let grads = loss.backward();
+            let weights = [
+                model.heatmap.hidden.as_ref().map(|c| c.weight.grad(&grads)),
+                model.orientation.hidden.as_ref().map(|c| c.weight.grad(&grads)),
+                Some(model.depth.output.weight.grad(&grads)),
+            ];
+            for (k, (a, b)) in weights0.iter().zip(weights).enumerate() {
+                let (a, b) = match (a.clone().flatten(), b.flatten()) {
+                    (Some(a), Some(b)) => (a, b),
+                    _ => panic!("{what}: gradient {k} missing"),
+                };
+                let scale = (a.clone().abs().max().into_scalar::<f32>() as f64).max(1e-6);
+                let diff = (a - b).abs().max().into_scalar::<f32>() as f64;
+                assert!(
+                    diff <= 1e-4 * scale,
+                    "{what}: gradient {k} differs by {diff} at scale {scale}"
+                );
+            }
         }
     }
 

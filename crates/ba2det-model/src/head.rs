@@ -15,6 +15,8 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Initializer, PaddingConfig2d, Relu};
 use burn::prelude::*;
 
+use crate::conv::{ConvAlgorithm, conv2d_by, forward_conv};
+
 /// Channels of the box-2D head.
 pub const BOX2D_CHANNELS: usize = 4;
 /// Channels of the offset head.
@@ -59,6 +61,9 @@ pub struct HeadConfig {
     /// already has `channels_hidden` channels.
     #[config(default = true)]
     pub own_hidden: bool,
+    /// How the head's convolutions are computed.
+    #[config(default = "ConvAlgorithm::Burn")]
+    pub conv_algorithm: ConvAlgorithm,
 }
 
 /// The 3×3 convolution a head (or the shared trunk) starts with.
@@ -76,6 +81,7 @@ impl HeadConfig {
                 .own_hidden
                 .then(|| hidden_conv(self.channels_in, self.channels_hidden, device)),
             activation: Relu::new(),
+            conv_algorithm: self.conv_algorithm,
             output: {
                 let mut conv = Conv2dConfig::new([self.channels_hidden, self.channels_out], [1, 1])
                     .with_initializer(Initializer::Normal { mean: 0.0, std: 0.01 })
@@ -95,9 +101,11 @@ impl HeadConfig {
 /// A prediction head.
 #[derive(Module, Debug)]
 pub struct Head {
-    hidden: Option<Conv2d>,
+    pub(crate) hidden: Option<Conv2d>,
     activation: Relu,
-    output: Conv2d,
+    pub(crate) output: Conv2d,
+    #[module(skip)]
+    conv_algorithm: ConvAlgorithm,
 }
 
 impl Head {
@@ -105,11 +113,57 @@ impl Head {
     /// - input `[batch, channels_in, h, w]` (`[batch, channels_hidden, h, w]`, after ReLU, on a shared trunk)
     /// - output `[batch, channels_out, h, w]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        match &self.hidden {
-            Some(hidden) => self.output.forward(self.activation.forward(hidden.forward(x))),
-            None => self.output.forward(x),
-        }
+        let x = match &self.hidden {
+            Some(hidden) => self
+                .activation
+                .forward(forward_conv(hidden, x, self.conv_algorithm)), // [batch, channels_hidden, h, w]
+            None => x,
+        };
+        forward_conv(&self.output, x, self.conv_algorithm) // [batch, channels_out, h, w]
     }
+}
+
+/// Runs heads that each have their own 3×3 convolution ([`HeadConfig::own_hidden`]) on the same input, with
+/// those convolutions stacked into one ([`crate::HeadBatching::Stacked`]): their weights and biases are
+/// concatenated along the output channels, the stacked output is split back into the heads' hidden maps, and
+/// each head's ReLU and 1×1 convolution follow. The same values as each head's [`Head::forward`] (to
+/// rounding), and the same gradients for every weight.
+///
+/// # Shapes
+/// - input `[batch, channels_in, h, w]`
+/// - output `i`: `[batch, heads[i]'s channels_out, h, w]`
+///
+/// # Panics
+/// If a head has no 3×3 convolution of its own or the heads' hidden widths differ.
+pub fn forward_stacked<const N: usize>(heads: [&Head; N], x: Tensor<4>) -> [Tensor<4>; N] {
+    let hidden: Vec<&Conv2d> = heads
+        .iter()
+        .map(|h| {
+            h.hidden
+                .as_ref()
+                .unwrap_or_else(|| panic!("forward_stacked: a head without its own 3×3 convolution"))
+        })
+        .collect();
+    let widths: Vec<usize> = hidden.iter().map(|c| c.weight.dims()[0]).collect();
+    assert!(
+        widths.iter().all(|&w| w == widths[0]),
+        "forward_stacked: hidden widths {widths:?} differ"
+    );
+    let weight = Tensor::cat(hidden.iter().map(|c| c.weight.val()).collect(), 0); // [N·hidden, c_in, 3, 3]
+    let bias = hidden
+        .iter()
+        .map(|c| c.bias.as_ref().map(|b| b.val()))
+        .collect::<Option<Vec<_>>>()
+        .map(|b| Tensor::cat(b, 0)); // [N·hidden]
+    let algorithm = heads[0].conv_algorithm;
+    let stacked = Relu::new().forward(conv2d_by(algorithm, x, weight, bias, 1, 1)); // [batch, N·hidden, h, w]
+    let mut parts = stacked.chunk(N, 1).into_iter(); // N × [batch, hidden, h, w]
+    heads.map(|h| {
+        let part = parts
+            .next()
+            .unwrap_or_else(|| unreachable!("chunk gives N parts of equal widths"));
+        forward_conv(&h.output, part, h.conv_algorithm) // [batch, channels_out, h, w]
+    })
 }
 
 /// The raw outputs of every head, at stride 4 (`h = H / 4`, `w = W / 4`).

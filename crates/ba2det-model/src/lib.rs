@@ -22,6 +22,7 @@
 pub mod backbone;
 pub mod checkpoint;
 pub mod config;
+pub mod conv;
 pub mod decode;
 pub mod detector;
 mod error;
@@ -33,7 +34,8 @@ pub mod neck;
 pub mod targets;
 
 pub use checkpoint::{load_checkpoint, load_checkpoint_config, save_checkpoint};
-pub use config::{BackboneConfig, ClassSpec, DetectorConfig, LossWeights, OUTPUT_STRIDE};
+pub use config::{BackboneConfig, ClassSpec, DetectorConfig, HeadBatching, LossWeights, OUTPUT_STRIDE};
+pub use conv::ConvAlgorithm;
 pub use decode::{DecodeConfig, Detection, decode};
 pub use detector::Detector;
 pub use error::ModelError;

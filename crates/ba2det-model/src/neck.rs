@@ -7,6 +7,7 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 
 use crate::backbone::{ConvBn, ConvBnConfig};
+use crate::conv::ConvAlgorithm;
 
 /// Neck configuration.
 #[derive(Config, Debug)]
@@ -18,6 +19,9 @@ pub struct NeckConfig {
     /// Batch-norm momentum.
     #[config(default = 0.1)]
     pub momentum: f64,
+    /// How the convolutions are computed.
+    #[config(default = "ConvAlgorithm::Burn")]
+    pub conv_algorithm: ConvAlgorithm,
 }
 
 impl NeckConfig {
@@ -38,6 +42,7 @@ impl NeckConfig {
                     .with_kernel(1)
                     .with_relu(false)
                     .with_momentum(self.momentum)
+                    .with_conv_algorithm(self.conv_algorithm)
                     .init(device)
             })
             .collect();
@@ -45,6 +50,7 @@ impl NeckConfig {
             .map(|_| {
                 ConvBnConfig::new(self.channels, self.channels)
                     .with_momentum(self.momentum)
+                    .with_conv_algorithm(self.conv_algorithm)
                     .init(device)
             })
             .collect();
