@@ -278,13 +278,13 @@ pub(crate) mod tests {
             conv_algorithm: ConvAlgorithm::Burn,
             ..DetectorConfig::default()
         };
-        device.seed(5);
-        let reference = base.init(&device);
         let images = Tensor::random(
             [2, 3, 32, 64],
             burn::tensor::Distribution::Normal(0.5, 2.0),
             &device,
         );
+        device.seed(5);
+        let reference = base.init(&device);
         let loss = |model: &Detector| {
             let out = model.forward(images.clone(), &[camera(); 2]);
             // A loss reaching every head, weighted so that no two heads' gradients cancel.

@@ -144,6 +144,15 @@ pub fn forward_stacked<const N: usize>(heads: [&Head; N], x: Tensor<4>) -> [Tens
                 .unwrap_or_else(|| panic!("forward_stacked: a head without its own 3×3 convolution"))
         })
         .collect();
+    // burn initialises a parameter when it is first read, from the device's random stream: read every head's
+    // parameters in the order the per-head path does (3×3 weight, bias, 1×1 weight, bias, head by head), so
+    // that a seed gives the same initial weights either way.
+    for (h, c) in heads.iter().zip(&hidden) {
+        for conv in [*c, &h.output] {
+            let _ = conv.weight.val();
+            let _ = conv.bias.as_ref().map(|b| b.val());
+        }
+    }
     let widths: Vec<usize> = hidden.iter().map(|c| c.weight.dims()[0]).collect();
     assert!(
         widths.iter().all(|&w| w == widths[0]),

@@ -14,6 +14,9 @@
 //! batch norm as its own pass — against the new:
 //! `--variant 'old:shared_head=false,data.prefetch_batches=0,fused=false' --variant 'new:shared_head=true'`. Variants are timed in interleaved rounds (every variant once
 //! per round) and the median round is printed, so a neighbour's load on the machine hits all of them alike.
+//! burn's convolution and one convolution per head (the path before issue 22) against the default:
+//! `--variant 'old:conv_algorithm="burn",head_batching="per_head"' --variant new`; `--loss-steps 20` first
+//! trains each variant 20 steps from the same weights and prints their loss curves side by side.
 //!
 //! The training step is [`ba2det_train::training::train_step`], the one the training run takes, on batches
 //! from [`ba2det_train::batcher::DetectionBatcher`] over a small synthetic dataset rendered at KITTI's image
@@ -56,6 +59,11 @@ struct Args {
     /// Synthetic frames rendered for the data path (at 1242×375).
     #[arg(long, default_value_t = 16)]
     frames: usize,
+    /// Before timing, train every variant this many steps from the same initial weights on the same batches
+    /// and print the total loss per step side by side, with the largest relative difference to the first
+    /// variant: variants that compute the same function give the same curve to rounding.
+    #[arg(long, default_value_t = 0)]
+    loss_steps: usize,
 }
 
 /// One variant under test: a model, a data path, and whether inference folds the batch norms.
@@ -266,6 +274,44 @@ fn main() {
         .collect();
     let mut optims: Vec<_> = variants.iter().map(|_| optimizer(&config.optimizer)).collect();
     let lr = config.optimizer.learning_rate;
+    if args.loss_steps > 0 {
+        // Fresh models and optimisers from the same seed, so that the timed ones below are untouched.
+        let curves: Vec<Vec<f64>> = variants
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                train_device.seed(config.seed);
+                let mut model = v.model.init(&train_device);
+                let mut optim = optimizer(&config.optimizer);
+                let mut curve = Vec::with_capacity(args.loss_steps);
+                for s in 0..args.loss_steps {
+                    let values;
+                    (model, values) = train_step(model, &mut optim, &batches[k][s % 2], &v.model, lr);
+                    curve.push(values[0]);
+                }
+                curve
+            })
+            .collect();
+        let names: Vec<&str> = variants.iter().map(|v| v.name.as_str()).collect();
+        println!(
+            "total loss per step (same initial weights and batches): {}",
+            names.join(" | ")
+        );
+        let mut largest = vec![0.0f64; variants.len()];
+        for s in 0..args.loss_steps {
+            let row: Vec<String> = curves.iter().map(|c| format!("{:.6}", c[s])).collect();
+            println!("step {:>3}: {}", s + 1, row.join(" | "));
+            for (k, c) in curves.iter().enumerate() {
+                largest[k] = largest[k].max((c[s] - curves[0][s]).abs() / curves[0][s].abs().max(1e-12));
+            }
+        }
+        for (v, d) in variants.iter().zip(&largest).skip(1) {
+            println!(
+                "{}: largest relative loss difference to {} over {} steps {d:.2e}",
+                v.name, names[0], args.loss_steps
+            );
+        }
+    }
     for round in 0..=args.rounds {
         for (k, v) in variants.iter().enumerate() {
             // Forward on the plain device (what inference runs), on one batch.
