@@ -157,7 +157,23 @@ pub fn forward_conv(conv: &Conv2d, x: Tensor<4>, algorithm: ConvAlgorithm) -> Te
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::Distribution;
+
+    /// A tensor of deterministic pseudo-random values in [−1, 1) from `seed` (a linear congruential stream):
+    /// the tests do not read or reseed the device's random stream, which tests running beside them share.
+    fn pseudo_random<const D: usize>(shape: [usize; D], seed: u64, device: &Device) -> Tensor<D> {
+        let mut state = seed
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        let values: Vec<f32> = (0..shape.iter().product::<usize>())
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                ((state >> 40) as f32 / (1u64 << 23) as f32) - 1.0
+            })
+            .collect();
+        Tensor::<1>::from_floats(values.as_slice(), device).reshape(shape)
+    }
 
     /// Largest absolute difference of two tensors, relative to the first one's largest magnitude.
     fn relative_difference<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f64 {
@@ -208,7 +224,6 @@ mod tests {
     #[test]
     fn im2col_matches_burns_convolution_and_its_gradients() {
         let device = Device::default();
-        let normal = Distribution::Normal(0.0, 1.0);
         let mut case = 0u64;
         for kernel in [1, 3] {
             for stride in [1, 2] {
@@ -216,17 +231,16 @@ mod tests {
                     for (h, w) in [(7, 10), (8, 5), (4, 4)] {
                         for with_bias in [false, true] {
                             case += 1;
-                            device.seed(case);
                             let batch = 1 + (case % 3) as usize;
                             let (c_in, c_out) = (1 + (case % 5) as usize, 2 + (case % 4) as usize);
-                            let x = Tensor::<4>::random([batch, c_in, h, w], normal, &device);
-                            let weight = Tensor::<4>::random([c_out, c_in, kernel, kernel], normal, &device);
-                            let bias = with_bias.then(|| Tensor::<1>::random([c_out], normal, &device));
+                            let x = pseudo_random([batch, c_in, h, w], 4 * case, &device);
+                            let weight = pseudo_random([c_out, c_in, kernel, kernel], 4 * case + 1, &device);
+                            let bias = with_bias.then(|| pseudo_random([c_out], 4 * case + 2, &device));
                             let (h_out, w_out) = (
                                 (h + 2 * padding - kernel) / stride + 1,
                                 (w + 2 * padding - kernel) / stride + 1,
                             );
-                            let r = Tensor::<4>::random([batch, c_out, h_out, w_out], normal, &device);
+                            let r = pseudo_random([batch, c_out, h_out, w_out], 4 * case + 3, &device);
                             let what = format!(
                                 "kernel {kernel}, stride {stride}, padding {padding}, input [{batch}, {c_in}, {h}, {w}], \
                                  {c_out} out, bias {with_bias}"

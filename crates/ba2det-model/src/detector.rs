@@ -283,7 +283,6 @@ pub(crate) mod tests {
             burn::tensor::Distribution::Normal(0.5, 2.0),
             &device,
         );
-        device.seed(5);
         let reference = base.init(&device);
         let loss = |model: &Detector| {
             let out = model.forward(images.clone(), &[camera(); 2]);
@@ -318,7 +317,7 @@ pub(crate) mod tests {
                 conv_algorithm,
                 ..base.clone()
             };
-            device.seed(99); // other initial weights, replaced by the reference's
+            // Other initial weights, replaced by the reference's.
             let model = config.init(&device).load_record(reference.clone().into_record());
             let (out, loss) = loss(&model);
             for (name, a, b) in [
