@@ -278,7 +278,10 @@ impl SfmConfig {
 ///
 /// Road candidates are the static points seen in a window below the horizon in front of the car, each
 /// expressed in the camera that sees it. A first RANSAC pass fits all of them; a second one keeps to the
-/// corridor straight ahead, where the road is free of curbs and sidewalks.
+/// corridor straight ahead, where the road is free of curbs and sidewalks. Where the candidates span too little
+/// depth to fix the plane's pitch (dense traffic: the road is visible only in a patch in front of the bumper), the
+/// road normal comes from the ego-motion instead and the points give only the height
+/// ([`GroundFitConfig::min_depth_spread_h`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GroundFitConfig {
@@ -318,6 +321,14 @@ pub struct GroundFitConfig {
     /// moving-car label recall from 0.65 / 0.61 to 0.82 / 0.77 (ba2det-train's `examples/gba_ablation`). A camera
     /// mounted with a known roll needs a larger value.
     pub roll_sigma_deg: f64,
+    /// Smallest standard deviation of the first pass's inliers' depth, in units of `h`, for the fitted plane's
+    /// normal to be kept. Below it (or when the fitted plane is no road), the road normal is the one the
+    /// ego-motion implies — the cameras' x axis crossed with their direction of travel, both in the road plane —
+    /// and the height is the median distance of the inliers along it. Default 1.0: the road patches of the
+    /// traffic-jam scenes span 0.26–0.63·h, where free fits were pitched by 1–6° and put the scale 0.2–31 % off
+    /// (8 seeds; 0.1–7.1 % with the motion normal); urban scenes and KITTI odometry span 2.0–3.8·h, where the
+    /// free fit stays (it is the better one on KITTI's unboxed frames: 1.3 % against 3.2 %). 0: always the fit.
+    pub min_depth_spread_h: f64,
 }
 
 impl Default for GroundFitConfig {
@@ -340,6 +351,7 @@ impl Default for GroundFitConfig {
             corridor_max_angle_deg: 10.0,
             max_tilt_deg: 15.0,
             roll_sigma_deg: 0.2,
+            min_depth_spread_h: 1.0,
         }
     }
 }

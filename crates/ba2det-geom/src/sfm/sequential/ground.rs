@@ -2,7 +2,7 @@
 //! ([`crate::sfm::GroundFitConfig`]) gives the camera's height, which sets the scale in the estimate mode; then
 //! the road plane in the world frame marks the ground points.
 
-use nalgebra::{Point2, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Point2, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use crate::ground::{PlaneRansacConfig, fit_plane_ransac, refine_plane_with_roll_prior};
 use crate::reconstruction::PointStatus;
@@ -83,10 +83,25 @@ impl Solver<'_> {
                     .filter(|f| {
                         f.plane.normal.dot(&first.plane.normal) >= g.corridor_max_angle_deg.to_radians().cos()
                     });
-                let (plane, inliers): (Plane, Vec<usize>) = match fit {
+                let (mut plane, mut inliers): (Plane, Vec<usize>) = match fit {
                     Some(fit) => (fit.plane, fit.inliers.iter().map(|&i| corridor[i]).collect()),
                     None => (first.plane, first.inliers.clone()),
                 };
+                let spread = depth_spread(inliers.iter().map(|&i| pts[i].z)) / h0;
+                let is_road = |p: &Plane| -p.normal.y >= g.max_tilt_deg.to_radians().cos();
+                if (spread < g.min_depth_spread_h || !is_road(&plane))
+                    && let Some(normal) = self.travel_normal()
+                    && let Some((h, within)) =
+                        height_along(&pts, &first.inliers, &normal, g.corridor_inlier_h * h0)
+                {
+                    tracing::debug!(
+                        "ground: depth spread {spread:.2} h, fitted h {:.4}; normal from the ego-motion {normal:?}, h {h:.4} ({} points)",
+                        plane.offset,
+                        within.len()
+                    );
+                    plane = Plane { normal, offset: h };
+                    inliers = within;
+                }
                 {
                     tracing::debug!(
                         "ground: {} candidates, first h {h0:.4} ({} inliers), corridor {} → h {:.4} ({} inliers), normal {:?}",
@@ -106,6 +121,22 @@ impl Solver<'_> {
             }
         }
         (road_plane, road_points, frames_used.len())
+    }
+
+    /// The road normal (pointing up) in the camera frame that the ego-motion implies: the cameras travel along
+    /// the road and their x axes lie across it, so the normal is `x × travel`, summed over consecutive moving
+    /// frames (each weighted by the distance travelled). `None` without motion.
+    fn travel_normal(&self) -> Option<Unit<Vector3<f64>>> {
+        let moving: Vec<usize> = (0..self.poses.len()).filter(|&f| self.moving(f)).collect();
+        let sum = moving.windows(2).fold(Vector3::zeros(), |sum, pair| {
+            let (Some(a), Some(b)) = (self.poses[pair[0]], self.poses[pair[1]]) else {
+                return sum;
+            };
+            // From frame a to frame b, in camera a's frame.
+            let travel = a.transform_point(&Point3::from(b.inverse().translation())).coords;
+            sum + Vector3::x().cross(&travel)
+        });
+        Unit::try_new(sum, 1e-12)
     }
 
     /// Fits the road plane; in the estimate mode scales the reconstruction to put the camera at
@@ -236,5 +267,72 @@ impl Solver<'_> {
         for p in &mut self.points {
             p.position = Point3::from(p.position.coords * s);
         }
+    }
+}
+
+/// Standard deviation of `values` (0 when empty).
+fn depth_spread(values: impl Iterator<Item = f64>) -> f64 {
+    let values: Vec<f64> = values.collect();
+    if values.is_empty() {
+        return 0.0;
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt()
+}
+
+/// The camera's height over a road of known (upward) `normal`: the median of `−normal·x` over the `seeds`,
+/// refined three times as the median over all `points` within `band` of it. Returns the height and the points
+/// within the band; `None` without seeds or when none is left in the band.
+fn height_along(
+    points: &[Point3<f64>],
+    seeds: &[usize],
+    normal: &Unit<Vector3<f64>>,
+    band: f64,
+) -> Option<(f64, Vec<usize>)> {
+    let height = |i: usize| -normal.dot(&points[i].coords);
+    let median = |ids: &[usize]| {
+        let mut hs: Vec<f64> = ids.iter().map(|&i| height(i)).collect();
+        hs.sort_by(f64::total_cmp);
+        hs.get(hs.len() / 2).copied()
+    };
+    let mut h = median(seeds)?;
+    let mut within = Vec::new();
+    for _ in 0..3 {
+        within = (0..points.len())
+            .filter(|&i| (height(i) - h).abs() <= band)
+            .collect();
+        h = median(&within)?;
+    }
+    Some((h, within))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_height_along_a_known_normal_ignores_points_off_the_road() {
+        let normal = Unit::new_normalize(Vector3::new(0.0, -1.0, 0.03));
+        let mut points = Vec::new();
+        // A shallow road patch (depth 5–6) 1.3 under the camera, and a third as many points 0.4 higher.
+        for i in 0..60 {
+            let (x, z) = (-2.0 + 0.07 * f64::from(i), 5.0 + 0.017 * f64::from(i));
+            let on_road = |h: f64| {
+                // normal · p = −h with p = (x, y, z).
+                let y = -(h + normal.x * x + normal.z * z) / normal.y;
+                Point3::new(x, y, z)
+            };
+            points.push(on_road(1.3 + 0.002 * f64::from(i % 5) - 0.004));
+            if i % 3 == 0 {
+                points.push(on_road(0.9));
+            }
+        }
+        let seeds: Vec<usize> = (0..points.len()).collect();
+        let (h, within) = height_along(&points, &seeds, &normal, 0.05).unwrap();
+        assert!((h - 1.3).abs() < 0.005, "height {h}");
+        assert_eq!(within.len(), 60);
+        assert!(height_along(&points, &[], &normal, 0.05).is_none());
+        assert!((depth_spread([1.0, 3.0].into_iter()) - 1.0).abs() < 1e-12);
     }
 }
