@@ -7,8 +7,10 @@ use ba2det_data::synth::{SceneKind, SynthConfig, generate_dataset};
 use ba2det_geom::sfm::{GroundFitConfig, PoseMode, SfmConfig};
 use ba2det_pipeline::reconstruct::{open_sequences, reconstruct_sequence};
 
-fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> f64 {
-    let inputs = open_sequences(data, None).unwrap();
+type Result<T> = std::result::Result<T, Box<dyn std::error::Error>>;
+
+fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> Result<f64> {
+    let inputs = open_sequences(data, None)?;
     let sfm = SfmConfig {
         pose_mode: PoseMode::Estimate,
         ground_fit: GroundFitConfig {
@@ -17,14 +19,14 @@ fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> f64 {
         },
         ..SfmConfig::default()
     };
-    let out = tempfile::tempdir().unwrap();
-    let report = reconstruct_sequence(&inputs[0], &sfm, out.path(), &|_, _| {}).unwrap();
+    let out = tempfile::tempdir()?;
+    let report = reconstruct_sequence(&inputs[0], &sfm, out.path(), &|_, _| {})?;
     let stats = report
         .stats
         .as_ref()
-        .unwrap_or_else(|| panic!("skipped: {:?}", report.skipped));
+        .ok_or_else(|| format!("skipped: {:?}", report.skipped))?;
     assert_eq!(stats.registered, 100, "{stats:?}");
-    let t = report.trajectory.unwrap();
+    let t = report.trajectory.ok_or("no trajectory score")?;
     println!(
         "min_depth_spread_h {min_depth_spread_h}: ATE {:.4} % of {:.1} m, scale error {:.2} %",
         t.ate_sim3_percent, t.path_length_m, t.scale_error_percent
@@ -34,7 +36,7 @@ fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> f64 {
         "ATE {} % of the path",
         t.ate_sim3_percent
     );
-    t.scale_error_percent
+    Ok(t.scale_error_percent)
 }
 
 #[test]
@@ -49,9 +51,9 @@ fn the_scale_from_the_camera_height_holds_in_a_traffic_jam() {
     };
     generate_dataset(&config, data.path(), &mut |_| {}).unwrap();
     // Measured: 0.1 % with the default, 12.1 % with the fitted plane alone (pitched by 2°).
-    let default = scale_error_percent(GroundFitConfig::default().min_depth_spread_h, data.path());
+    let default = scale_error_percent(GroundFitConfig::default().min_depth_spread_h, data.path()).unwrap();
     assert!(default <= 5.0, "scale error {default} % (bar 5 %)");
-    let fitted_only = scale_error_percent(0.0, data.path());
+    let fitted_only = scale_error_percent(0.0, data.path()).unwrap();
     assert!(
         fitted_only > default,
         "the fitted plane alone ({fitted_only} %) should be worse here than the motion normal ({default} %)"
