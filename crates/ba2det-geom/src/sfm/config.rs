@@ -324,10 +324,9 @@ pub struct GroundFitConfig {
     /// Smallest standard deviation of the first pass's inliers' depth, in units of `h`, for the fitted plane's
     /// normal to be kept. Below it (or when the fitted plane is no road), the road normal is the one the
     /// ego-motion implies — the cameras' x axis crossed with their direction of travel, both in the road plane —
-    /// and the height is the median distance of the inliers along it. Default 1.0: the road patches of the
-    /// traffic-jam scenes span 0.26–0.63·h, where free fits were pitched by 1–6° and put the scale 0.2–31 % off
-    /// (8 seeds; 0.1–7.1 % with the motion normal); urban scenes and KITTI odometry span 2.0–3.8·h, where the
-    /// free fit stays (it is the better one on KITTI's unboxed frames: 1.3 % against 3.2 %). 0: always the fit.
+    /// and the height is the median distance of the inliers along it. A road patch a few metres deep (dense
+    /// traffic) leaves the fitted plane's pitch free within the inlier band. Default 1.0 (measured: README, "How
+    /// the defaults were chosen"); 0: always the fitted plane.
     pub min_depth_spread_h: f64,
 }
 

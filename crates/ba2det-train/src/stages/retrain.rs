@@ -7,7 +7,7 @@
 //!     └▶ every frame of each training video without 3D GT           relabel::detect_sequence
 //!          └▶ 3D tracking + object-centric local BA, depth cap,     lba::refine_sequence
 //!             gated onto the given 2D boxes (2D IoU)
-//!               └▶ replaces the 3D boxes of the previous labels      lba::merge_labels(Replace)
+//!               └▶ replaces the 3D boxes of the previous labels      lba::merge_labels(retrain.merge)
 //!                  (RUN/pseudo-lba for r = 1); GT videos copied
 //!                    └▶ RUN/round-r/labels ──▶ train_detector ──▶ RUN/round-r/detector
 //!                                                                 RUN/round-r/metrics.json (marks the round done)
@@ -68,6 +68,10 @@ pub struct RetrainConfig {
     /// Also write the round's labels without the last-metre drop to `RUN/round-N/labels-unfiltered` (for the
     /// ablation of the 74–75 m filter; costs a second tracking + local BA pass per video).
     pub write_unfiltered: bool,
+    /// How the relabelled boxes join the labels the round starts from: [`MergePolicy::Replace`] (default: every
+    /// relabelled 3D box replaces the earlier one) or [`MergePolicy::FillMissing`] (only lines that had no 3D box
+    /// take one; measured: README, "How the defaults were chosen").
+    pub merge: MergePolicy,
 }
 
 impl Default for RetrainConfig {
@@ -82,6 +86,7 @@ impl Default for RetrainConfig {
             refine: LbaConfig::default(),
             epochs: None,
             write_unfiltered: false,
+            merge: MergePolicy::Replace,
         }
     }
 }
@@ -239,6 +244,7 @@ fn relabel_sequence(
     detections: &[Vec<ba2det_data::kitti::KittiObject>],
     base: &(Vec<TrackedObject>, BTreeSet<i64>),
     refine: &LbaConfig,
+    merge: MergePolicy,
     progress: bool,
 ) -> Result<Relabelled, TrainError> {
     let refined = refine_sequence(sequence, poses, detections, refine, progress).map_err(|source| {
@@ -247,7 +253,7 @@ fn relabel_sequence(
             source: Box::new(source),
         }
     })?;
-    let (labels, modulo_pi) = merge_labels(&base.0, &base.1, &refined, MergePolicy::Replace);
+    let (labels, modulo_pi) = merge_labels(&base.0, &base.1, &refined, merge);
     Ok(Relabelled {
         labels,
         modulo_pi,
@@ -435,13 +441,22 @@ pub fn run_retrain(
                         &detections,
                         &base,
                         &config.retrain.refine,
+                        config.retrain.merge,
                         options.progress,
                     )?;
                     metrics.kept_detections += r.kept_detections;
                     metrics.tracks += r.tracks;
                     metrics.refined_tracks += r.refined_tracks;
                     if config.retrain.write_unfiltered {
-                        let u = relabel_sequence(&sequence, &poses, &detections, &base, &unfiltered, false)?;
+                        let u = relabel_sequence(
+                            &sequence,
+                            &poses,
+                            &detections,
+                            &base,
+                            &unfiltered,
+                            config.retrain.merge,
+                            false,
+                        )?;
                         write_labels(&unfiltered_dir, name, &u.labels, &u.modulo_pi)?;
                     }
                     write_labels(&labels_dir, name, &r.labels, &r.modulo_pi)?;
