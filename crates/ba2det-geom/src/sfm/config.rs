@@ -82,6 +82,11 @@ pub struct SfmConfig {
     pub init_min_inliers: usize,
     /// Most frames between the two views of the initial pair (the second is searched among the next this many).
     pub init_max_gap_frames: usize,
+    /// Where no pair is found within [`SfmConfig::init_max_gap_frames`], the search is repeated with up to this
+    /// many frames between the views (slow traffic: the ego car may need seconds for enough parallax). A larger
+    /// first gap instead changes the pair of sequences that have one, not always for the better (measured: README,
+    /// "How the defaults were chosen"). At most `init_max_gap_frames`: no second search.
+    pub init_slow_gap_frames: usize,
     /// RANSAC iterations of the initial pair's essential matrix.
     pub init_ransac_iterations: usize,
     /// Whether and how tracks that fall inside a 2D box take part in pose estimation.
@@ -175,6 +180,7 @@ impl Default for SfmConfig {
             init_min_parallax_px: 20.0,
             init_min_inliers: 100,
             init_max_gap_frames: 14,
+            init_slow_gap_frames: 30,
             init_ransac_iterations: 1000,
             box_tracks: BoxTrackPolicy::Excluded,
             box_track_min_views: 3,

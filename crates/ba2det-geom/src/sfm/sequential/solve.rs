@@ -73,7 +73,7 @@ pub(super) fn solve_segment(
                         "no frame pair within {} frames with median rotation-compensated parallax ≥ {:.1} px \
                          (median track displacement ≥ {:.1} px) and ≥ {} essential-matrix inliers among the \
                          tracks outside boxes",
-                        config.init_max_gap_frames,
+                        config.init_max_gap_frames.max(config.init_slow_gap_frames),
                         config.init_min_parallax_px,
                         config.init_min_flow_px,
                         config.init_min_inliers
