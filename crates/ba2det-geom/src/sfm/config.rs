@@ -109,7 +109,8 @@ pub struct SfmConfig {
     /// The stationary test needs at least this many static tracks common to both frames; with fewer the frame
     /// is registered as any other.
     pub stationary_min_tracks: usize,
-    /// Fewest inlier 2D–3D matches to register a frame.
+    /// Fewest inlier 2D–3D matches to register a frame (20; 30 before dense traffic lost frames with 28 inliers:
+    /// README, "How the defaults were chosen").
     pub min_registration_inliers: usize,
     /// Inlier threshold of pose registration, pixels.
     pub registration_inlier_px: f64,
@@ -188,7 +189,7 @@ impl Default for SfmConfig {
             box_track_max_ratio: 1.0,
             stationary_max_flow_px: 0.4,
             stationary_min_tracks: 30,
-            min_registration_inliers: 30,
+            min_registration_inliers: 20,
             registration_inlier_px: 2.0,
             registration_huber_px: 1.0,
             registration_iterations: 20,
