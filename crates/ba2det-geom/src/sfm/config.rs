@@ -328,10 +328,11 @@ pub struct GroundFitConfig {
     /// moving-car label recall from 0.65 / 0.61 to 0.82 / 0.77 (ba2det-train's `examples/gba_ablation`). A camera
     /// mounted with a known roll needs a larger value.
     pub roll_sigma_deg: f64,
-    /// Smallest standard deviation of the first pass's inliers' depth, in units of `h`, for the fitted plane's
-    /// normal to be kept. Below it (or when the fitted plane is no road), the road normal is the one the
+    /// Smallest standard deviation of the fitted plane's inliers' depth (the corridor pass's, else the first
+    /// pass's), in units of `h`, for its normal to be kept. Below it (or when the fitted plane is no road), the road normal is the one the
     /// ego-motion implies — the cameras' x axis crossed with their direction of travel, both in the road plane —
-    /// and the height is the median distance of the inliers along it. A road patch a few metres deep (dense
+    /// and the height is the median distance along it of the first pass's inliers, refined over the candidates
+    /// within `corridor_inlier_h`. A road patch a few metres deep (dense
     /// traffic) leaves the fitted plane's pitch free within the inlier band. Default 1.0 (measured: README, "How
     /// the defaults were chosen"); 0: always the fitted plane.
     pub min_depth_spread_h: f64,
