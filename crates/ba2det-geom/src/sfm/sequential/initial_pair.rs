@@ -41,21 +41,23 @@ impl Solver<'_> {
     /// [`crate::sfm::SfmConfig::init_slow_gap_frames`].
     pub(super) fn initialise(&mut self) -> Option<(usize, usize)> {
         let (gap, slow_gap) = (self.config.init_max_gap_frames, self.config.init_slow_gap_frames);
-        self.initialise_within(gap).or_else(|| {
+        self.initialise_within(1, gap).or_else(|| {
             if slow_gap > gap {
                 tracing::debug!("no initial pair within {gap} frames; searching within {slow_gap}");
-                self.initialise_within(slow_gap)
+                // The pairs up to `gap` apart failed already (deterministically: seeded RANSAC, failed
+                // initialisations undone).
+                self.initialise_within(gap + 1, slow_gap)
             } else {
                 None
             }
         })
     }
 
-    /// [`Self::initialise`] with at most `max_gap` frames between the views.
-    fn initialise_within(&mut self, max_gap: usize) -> Option<(usize, usize)> {
+    /// [`Self::initialise`] over the pairs `min_gap..=max_gap` frames apart.
+    fn initialise_within(&mut self, min_gap: usize, max_gap: usize) -> Option<(usize, usize)> {
         let n = self.poses.len();
         for a in 0..n.saturating_sub(1) {
-            for b in a + 1..n.min(a + max_gap + 1) {
+            for b in a + min_gap..n.min(a + max_gap + 1) {
                 let common: Vec<usize> = (0..self.tracks.len())
                     .filter(|&t| {
                         let track = &self.tracks[t];
