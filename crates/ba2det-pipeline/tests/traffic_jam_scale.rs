@@ -1,7 +1,11 @@
 //! Rendered traffic-jam drives (100 frames), poses estimated (issue 20):
 //! - the metric scale from the camera height (seed 3): the road is visible only in a patch in front of the
 //!   bumper, too shallow to fix the road plane's pitch; the road normal then comes from the ego-motion
-//!   ([`ba2det_geom::sfm::GroundFitConfig::min_depth_spread_h`]);
+//!   ([`ba2det_geom::sfm::GroundFitConfig::min_depth_spread_h`]); and the height over it is measured in the
+//!   world frame (seed 103), where the road points lie along the whole path
+//!   ([`ba2det_geom::sfm::GroundFitConfig::world_min_inliers`]);
+//! - an initial pair with a wrong rotation (seed 403) is rejected
+//!   ([`ba2det_geom::sfm::SfmConfig::init_max_parallax_ratio`]);
 //! - a slow start (seed 1): no initial pair within 14 frames, one within 30
 //!   ([`ba2det_geom::sfm::SfmConfig::init_slow_gap_frames`]).
 
@@ -30,13 +34,10 @@ fn reconstruct(data: &std::path::Path, sfm: &SfmConfig) -> Result<SequenceReport
     Ok(reconstruct_sequence(&inputs[0], sfm, out.path(), &|_, _| {})?)
 }
 
-fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> Result<f64> {
+fn scale_error_percent(ground_fit: GroundFitConfig, data: &std::path::Path) -> Result<f64> {
     let sfm = SfmConfig {
         pose_mode: PoseMode::Estimate,
-        ground_fit: GroundFitConfig {
-            min_depth_spread_h,
-            ..GroundFitConfig::default()
-        },
+        ground_fit,
         ..SfmConfig::default()
     };
     let report = reconstruct(data, &sfm)?;
@@ -47,8 +48,12 @@ fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> Resul
     assert_eq!(stats.registered, 100, "{stats:?}");
     let t = report.trajectory.ok_or("no trajectory score")?;
     println!(
-        "min_depth_spread_h {min_depth_spread_h}: ATE {:.4} % of {:.1} m, scale error {:.2} %",
-        t.ate_sim3_percent, t.path_length_m, t.scale_error_percent
+        "min_depth_spread_h {}, world_min_inliers {}: ATE {:.4} % of {:.1} m, scale error {:.2} %",
+        ground_fit.min_depth_spread_h,
+        ground_fit.world_min_inliers,
+        t.ate_sim3_percent,
+        t.path_length_m,
+        t.scale_error_percent
     );
     assert!(
         t.ate_sim3_percent <= 1.0,
@@ -61,13 +66,34 @@ fn scale_error_percent(min_depth_spread_h: f64, data: &std::path::Path) -> Resul
 #[test]
 fn the_scale_from_the_camera_height_holds_in_a_traffic_jam() {
     let data = render(3).unwrap();
-    // Measured: 0.1 % with the default, 12.1 % with the fitted plane alone (pitched by 2°).
-    let default = scale_error_percent(GroundFitConfig::default().min_depth_spread_h, data.path()).unwrap();
+    // Measured: 1.9 % with the default, 12.1 % with the fitted plane alone (pitched by 2°).
+    let default = scale_error_percent(GroundFitConfig::default(), data.path()).unwrap();
     assert!(default <= 5.0, "scale error {default} % (bar 5 %)");
-    let fitted_only = scale_error_percent(0.0, data.path()).unwrap();
+    let fitted_only = GroundFitConfig {
+        min_depth_spread_h: 0.0,
+        ..GroundFitConfig::default()
+    };
+    let fitted_only = scale_error_percent(fitted_only, data.path()).unwrap();
     assert!(
         fitted_only > default,
         "the fitted plane alone ({fitted_only} %) should be worse here than the motion normal ({default} %)"
+    );
+}
+
+#[test]
+fn the_height_measured_in_the_world_frame_survives_a_pitch_error() {
+    let data = render(103).unwrap();
+    // Measured: 1.5 % in the world frame, 6.8 % in the camera frame (the cameras' pitch 0.1–0.3° off).
+    let default = scale_error_percent(GroundFitConfig::default(), data.path()).unwrap();
+    assert!(default <= 5.0, "scale error {default} % (bar 5 %)");
+    let camera_frame = GroundFitConfig {
+        world_min_inliers: usize::MAX,
+        ..GroundFitConfig::default()
+    };
+    let camera_frame = scale_error_percent(camera_frame, data.path()).unwrap();
+    assert!(
+        camera_frame > default + 2.0,
+        "the camera-frame height ({camera_frame} %) should be worse here than the world-frame one ({default} %)"
     );
 }
 
@@ -104,5 +130,37 @@ fn a_slow_start_finds_its_initial_pair_within_the_slow_gap() {
         report.stats.is_none(),
         "registered without the slow search: {:?}",
         report.stats
+    );
+}
+
+#[test]
+fn an_initial_pair_whose_rotation_leaves_more_parallax_than_flow_is_rejected() {
+    let data = render(403).unwrap();
+    // Seed 403: frames 1–7 give an essential matrix turning by 7.2° with 99 px of parallax on 25 px of flow;
+    // taken, it registered every frame into a reconstruction 15 % of the path off (ATE). Measured with the gate:
+    // frames 1–8 (0.25°), ATE 2.8 % over the 67 frames until the parked truck on the right hides the last static
+    // structure.
+    let run = |init_max_parallax_ratio: f64| {
+        let sfm = SfmConfig {
+            pose_mode: PoseMode::Estimate,
+            init_max_parallax_ratio,
+            ..SfmConfig::default()
+        };
+        let report = reconstruct(data.path(), &sfm).unwrap();
+        let stats = report.stats.clone().unwrap();
+        let ate = report.trajectory.unwrap().ate_sim3_percent;
+        println!(
+            "ratio {init_max_parallax_ratio}: pair {:?}, {} registered, ATE {ate:.3} %",
+            stats.initial_pair, stats.registered
+        );
+        (stats.initial_pair, ate)
+    };
+    let (pair, ate) = run(SfmConfig::default().init_max_parallax_ratio);
+    assert_ne!(pair, Some((1, 7)));
+    let (ungated_pair, ungated_ate) = run(1e9);
+    assert_eq!(ungated_pair, Some((1, 7)));
+    assert!(
+        ate < 0.5 * ungated_ate,
+        "ATE {ate} % gated, {ungated_ate} % ungated"
     );
 }

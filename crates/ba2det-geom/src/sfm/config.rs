@@ -78,6 +78,11 @@ pub struct SfmConfig {
     /// the displacement `|x_b − H x_a|` left after removing the rotation-only homography `H = K R K⁻¹` of the
     /// pair's essential matrix, over its inlier tracks. A turn on the spot has flow but no parallax.
     pub init_min_parallax_px: f64,
+    /// A candidate initial pair is rejected when its median rotation-compensated parallax exceeds this multiple of
+    /// its median flow: removing the rotation of a car's camera takes its turn out of the flow and leaves the
+    /// translation's, of the same order; far more means the essential matrix's rotation is wrong (measured on a
+    /// traffic jam: 7.2° over 6 frames, parallax 99 px on 25 px of flow, which broke the whole reconstruction).
+    pub init_max_parallax_ratio: f64,
     /// Fewest essential-matrix inliers for the initial pair.
     pub init_min_inliers: usize,
     /// Most frames between the two views of the initial pair (the second is searched among the next this many).
@@ -179,6 +184,7 @@ impl Default for SfmConfig {
             essential_min_inliers: 15,
             init_min_flow_px: 10.0,
             init_min_parallax_px: 20.0,
+            init_max_parallax_ratio: 2.0,
             init_min_inliers: 100,
             init_max_gap_frames: 14,
             init_slow_gap_frames: 30,
@@ -232,6 +238,7 @@ impl SfmConfig {
         for (what, v) in [
             ("sfm.essential_threshold_px (> 0)", self.essential_threshold_px),
             ("sfm.init_min_parallax_px (> 0)", self.init_min_parallax_px),
+            ("sfm.init_max_parallax_ratio (> 0)", self.init_max_parallax_ratio),
             ("sfm.registration_inlier_px (> 0)", self.registration_inlier_px),
             ("sfm.registration_huber_px (> 0)", self.registration_huber_px),
             ("sfm.box_track_max_error_px (> 0)", self.box_track_max_error_px),
@@ -336,6 +343,15 @@ pub struct GroundFitConfig {
     /// traffic) leaves the fitted plane's pitch free within the inlier band. Default 1.0 (measured: README, "How
     /// the defaults were chosen"); 0: always the fitted plane.
     pub min_depth_spread_h: f64,
+    /// Where the normal comes from the ego-motion (see [`Self::min_depth_spread_h`]), the height is measured in
+    /// the world frame when at least this many distinct road points lie on one plane there (within
+    /// `corridor_inlier_h`, its normal within `corridor_max_angle_deg` of the motion normal): the median
+    /// distance of the moving cameras' centres from that plane. The camera frame folds the video onto the few
+    /// metres of road ahead, where an error of a few tenths of a degree in the cameras' pitch moves the points'
+    /// height by several per cent; in the world frame the same points lie along the whole path. Fewer points: the
+    /// camera-frame height. Default 10 (measured: README, "How the defaults were chosen"); a value above the
+    /// number of road points keeps the camera-frame height.
+    pub world_min_inliers: usize,
 }
 
 impl Default for GroundFitConfig {
@@ -359,6 +375,7 @@ impl Default for GroundFitConfig {
             max_tilt_deg: 15.0,
             roll_sigma_deg: 0.2,
             min_depth_spread_h: 1.0,
+            world_min_inliers: 10,
         }
     }
 }

@@ -99,6 +99,19 @@ impl Solver<'_> {
                         plane.offset,
                         within.len()
                     );
+                    // The camera frame folds the whole video onto a few metres of road ahead, where a small
+                    // error of the cameras' pitch moves the points' height; in the world frame the same points lie
+                    // along the whole path, and their plane's distance to the camera centres needs no attitude.
+                    let point_ids: Vec<usize> = within.iter().map(|&i| ids[i]).collect();
+                    let h = match self.height_in_world(&point_ids, &normal, g.corridor_inlier_h * h) {
+                        Some(world) => {
+                            tracing::debug!(
+                                "ground: height in the world frame {world:.4} (camera frame {h:.4})"
+                            );
+                            world
+                        }
+                        None => h,
+                    };
                     plane = Plane { normal, offset: h };
                     inliers = within;
                 }
@@ -137,6 +150,48 @@ impl Solver<'_> {
             sum + Vector3::x().cross(&travel)
         });
         Unit::try_new(sum, 1e-12)
+    }
+
+    /// The camera's height over the road points `point_ids` (indices into [`Solver::points`]) measured in the
+    /// world frame: a plane fitted to their positions (RANSAC with inlier band `band`), whose normal agrees with
+    /// the camera-frame road normal `normal` carried into the world (within
+    /// [`GroundFitConfig::corridor_max_angle_deg`]), and the median distance of the moving frames' camera
+    /// centres from it. `None` with fewer than [`GroundFitConfig::world_min_inliers`] points on the plane.
+    fn height_in_world(&self, point_ids: &[usize], normal: &Unit<Vector3<f64>>, band: f64) -> Option<f64> {
+        let g = &self.config.ground_fit;
+        let mut ids = point_ids.to_vec();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() < g.world_min_inliers.max(3) {
+            return None;
+        }
+        let points: Vec<Point3<f64>> = ids.iter().map(|&j| self.points[j].position).collect();
+        let moving: Vec<CameraFromWorld> = (0..self.poses.len())
+            .filter(|&f| self.moving(f))
+            .filter_map(|f| self.poses[f])
+            .collect();
+        let centres: Vec<Point3<f64>> = moving
+            .iter()
+            .map(|p| Point3::from(p.inverse().translation()))
+            .collect();
+        // The camera-frame normal in the world, averaged over the frames (it points up, away from the road).
+        let up = moving.iter().fold(Vector3::zeros(), |sum, p| {
+            sum + p.rotation().inverse() * normal.into_inner()
+        });
+        let up = Unit::try_new(up, 1e-12)?;
+        let cfg = PlaneRansacConfig {
+            inlier_distance: band,
+            iterations: g.iterations,
+            min_inliers: g.world_min_inliers.max(3),
+            seed: g.seed,
+        };
+        let fit = fit_plane_ransac(&points, centres.first()?, &cfg).ok()?;
+        if fit.plane.normal.dot(&up) < g.corridor_max_angle_deg.to_radians().cos() {
+            return None;
+        }
+        let mut heights: Vec<f64> = centres.iter().map(|c| fit.plane.signed_distance(c)).collect();
+        heights.sort_by(f64::total_cmp);
+        heights.get(heights.len() / 2).copied().filter(|&h| h > 0.0)
     }
 
     /// Fits the road plane; in the estimate mode scales the reconstruction to put the camera at

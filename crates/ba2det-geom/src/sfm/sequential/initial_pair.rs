@@ -17,6 +17,8 @@ struct PairModel {
     pose_b: CameraFromWorld,
     /// Median over the essential matrix's inliers of the rotation-compensated parallax, pixels.
     parallax_px: f64,
+    /// Inliers of its essential matrix.
+    inliers: usize,
 }
 
 /// `|x_b − H x_a|` with `H = K R K⁻¹` the homography of the rotation `b_from_a` alone: what is left of a track's
@@ -82,11 +84,16 @@ impl Solver<'_> {
                     continue;
                 };
                 tracing::debug!(
-                    "initial pair candidate {a}–{b}: median flow {:.1} px, rotation-compensated parallax {:.1} px",
+                    "initial pair candidate {a}–{b}: median flow {:.1} px, rotation-compensated parallax {:.1} px, rotation {:.2}°, {} of {} inliers",
                     flow[flow.len() / 2],
-                    model.parallax_px
+                    model.parallax_px,
+                    model.pose_b.rotation().angle().to_degrees(),
+                    model.inliers,
+                    common.len()
                 );
-                if model.parallax_px < self.config.init_min_parallax_px {
+                if model.parallax_px < self.config.init_min_parallax_px
+                    || model.parallax_px > self.config.init_max_parallax_ratio * flow[flow.len() / 2]
+                {
                     continue;
                 }
                 if self.try_initial_pair(a, b, &common, model.pose_b) {
@@ -170,6 +177,7 @@ impl Solver<'_> {
         Some(PairModel {
             pose_b,
             parallax_px: *median,
+            inliers: inlier_idx.len(),
         })
     }
 

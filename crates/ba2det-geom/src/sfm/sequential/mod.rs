@@ -247,7 +247,12 @@ impl SequentialSfm {
                         segments[i].end_frame = lost.frame;
                         segments[i].ended_by = Some(SplitReason::LostTrack(lost));
                         segments.insert(i + 1, tail);
-                        tracing::info!("sequence split at frame {}: registration lost", lost.frame);
+                        tracing::info!(
+                            "sequence split at frame {}: registration lost ({} PnP inliers of {} matches)",
+                            lost.frame,
+                            lost.inliers,
+                            lost.candidates
+                        );
                     }
                     segments[i].registered = result.stats.registered;
                     results.push((i, result));
