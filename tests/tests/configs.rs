@@ -50,30 +50,26 @@ fn every_config_file_parses_into_its_typed_config() {
 }
 
 #[test]
-fn the_whole_method_benchmark_trains_the_detector_benchmark_network() {
-    let detector =
-        ba2det_train::config::TrainingConfig::from_toml_file(&configs_dir().join("detector_cpu_synth.toml"))
-            .expect("detector_cpu_synth.toml parses");
-    let file =
-        ba2det_train::demo::DemoRunConfig::from_toml_file(&configs_dir().join("ba2det_cpu_synth.toml"))
-            .expect("ba2det_cpu_synth.toml parses");
-    let whole = &file.stages;
-    let mut expected = detector.clone();
-    // The demo fills in the sequences. The detector benchmark trains on every 4th frame of 38 videos for more
-    // steps, the whole method on every frame of its 8 reconstructed videos; network, optimiser, augmentation,
-    // decoding and validation must match.
-    expected.data.train_sequences = whole.detector.data.train_sequences.clone();
-    expected.data.val_sequences = whole.detector.data.val_sequences.clone();
-    expected.data.train_frame_step = whole.detector.data.train_frame_step;
-    expected.epochs = whole.detector.epochs;
-    assert_eq!(whole.detector, expected);
-    let synth = &file.demo.synth;
+fn the_whole_method_benchmark_trains_the_demo_network_with_the_ablation() {
+    let read = |name: &str| {
+        ba2det_train::demo::DemoRunConfig::from_toml_file(&configs_dir().join(name))
+            .unwrap_or_else(|e| panic!("{name} parses: {e}"))
+    };
+    let (demo, bench) = (read("ba2det_demo.toml"), read("ba2det_cpu_synth.toml"));
+    // The benchmark is the demo at a larger size: the same network, optimiser, augmentation, decoding and
+    // validation; more videos and steps, three GT fractions, the detector ablation and the unfiltered labels.
+    let mut expected = demo.stages.detector.clone();
+    expected.epochs = bench.stages.detector.epochs;
+    assert_eq!(bench.stages.detector, expected);
+    assert_eq!(bench.demo.gt_fractions, [0.0, 0.1, 1.0]);
+    assert!(bench.demo.detector_ablation && bench.stages.retrain.write_unfiltered);
+    assert!(bench.stages.retrain.rounds >= 1);
+    let synth = &bench.demo.synth;
     assert_eq!(
         (synth.seed, synth.sequences, synth.frames, synth.scale),
-        (1, 10, 100, 1.0)
+        (1, 14, 50, 1.0)
     );
-    assert_eq!(file.demo.held_out_sequences, 2);
-    assert_eq!(detector.data.val_sequences, ["0008", "0009"]);
+    assert_eq!(bench.demo.held_out_sequences, 2);
 }
 
 /// The three trackers have distinct section names (`[sfm.klt]`, `[pseudo.track2d]`, `[lba.refine.tracker3d]`)

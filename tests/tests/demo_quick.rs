@@ -66,6 +66,28 @@ fn the_quick_demo_writes_a_report_with_a_finite_headline_table() {
         "the pseudo-label ablation scored some label set: {:#?}",
         report.labels
     );
+    // The detector ablation: box-fit labels, gba labels, lba labels, the retrain round, and 10 % GT alone
+    // against 10 % GT + pseudo labels; each a scored detector.
+    let trained: Vec<&str> = report
+        .detector_ablation
+        .iter()
+        .map(|d| d.detector.as_str())
+        .collect();
+    assert!(
+        trained.len() >= 6 && trained.iter().any(|d| d.contains("alone")),
+        "{trained:?}"
+    );
+    for d in &report.detector_ablation {
+        let m = d
+            .metrics
+            .as_ref()
+            .unwrap_or_else(|| panic!("ablation row {} missing: {:?}", d.detector, d.missing));
+        assert!(m.is_finite() && m.frames > 0, "{d:?}");
+    }
+    assert!(
+        text.contains("### Ablation: one trained detector per row"),
+        "{text}"
+    );
     assert!(
         report.pictures.iter().any(|(p, _)| out.join(p).is_file()),
         "{:?}",

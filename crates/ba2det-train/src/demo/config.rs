@@ -30,6 +30,13 @@ pub struct DemoConfig {
     pub far_distance: f64,
     /// Score every n-th held-out frame.
     pub eval_frame_step: usize,
+    /// The method's ablation as trained detectors, on the run with the least 3D ground truth: a detector on the
+    /// box-fit labels alone, on the lba stage's labels (tracking and local BA), on the last self-retraining
+    /// round's labels without the 74–75 m filter (needs `retrain.write_unfiltered`), beside the runs' own (gba
+    /// labels: the lba stage's detector; self-retraining: the rounds'); and for each fraction strictly between
+    /// 0 and 1, a detector on that fraction's 3D GT videos alone (no pseudo labels) against the run's own
+    /// (GT + pseudo labels, the paper's semi-supervised claim). Each is one more training. Off by default.
+    pub detector_ablation: bool,
 }
 
 impl Default for DemoConfig {
@@ -48,6 +55,7 @@ impl Default for DemoConfig {
             max_distance: 50.0,
             far_distance: 80.0,
             eval_frame_step: 1,
+            detector_ablation: false,
         }
     }
 }

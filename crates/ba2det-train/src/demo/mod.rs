@@ -1,12 +1,17 @@
 //! The one-command demo (`ba2det-cli demo`): generate the embedded synthetic dataset, run gba → lba → retrain
 //! for each fraction of 3D ground truth, score every detector on held-out sequences and every stage's pseudo
-//! labels against the hidden ground truth, and write the report.
+//! labels against the hidden ground truth (with `demo.detector_ablation` also the method's ablation as trained
+//! detectors), and write the report.
 //!
 //! ```text
 //! OUT/data/                      the synthetic dataset (KITTI tracking layout; reused when synth.json matches)
 //! OUT/config.toml                the resolved DemoRunConfig (training / held-out split filled in)
 //! OUT/gt-000/, gt-010/, gt-100/  one run folder per GT fraction (RunLayout); the reconstructions of the first
 //!                                run are copied into the later ones (they do not depend on the fraction)
+//! OUT/gt-000/ablation/NAME/      with `demo.detector_ablation`: detectors trained on the box-fit labels
+//!                                (`boxfit`), the lba labels (`lba-labels`), the last round's unfiltered labels
+//!                                (`round-N-unfiltered`) of the run with the least 3D GT, and on the GT videos
+//!                                alone (`gt-only`) of each run strictly between 0 and 100 % GT
 //! OUT/overlay-gt-NNN.png         a held-out frame: GT 2D boxes (green), the run's final detector (magenta), BEV
 //! OUT/report.md, OUT/metrics.json
 //! ```
@@ -35,9 +40,10 @@ use crate::report::{
     DemoReport, DetectorRow, LabelRow, LabelScoring, StepTiming, evaluate_detector, label_set_quality,
     overlay_picture, read_ground_truth,
 };
+use crate::stages::lba::detector::detector_on;
 use crate::stages::retrain::UNFILTERED_LABELS_DIR;
 use crate::stages::{RunLayout, StageOptions, gt_sequences, run_gba, run_lba, run_retrain};
-use crate::training::FINAL_MODEL_DIR;
+use crate::training::{FINAL_MODEL_DIR, LabelSource};
 
 pub use self::config::{DemoConfig, DemoRunConfig};
 
@@ -170,7 +176,7 @@ pub fn run_demo(
     resolved.stages.detector.data.val_sequences = held_out.clone();
     let toml = resolved.to_toml().map_err(config_error)?;
     write_atomic(&out.join("config.toml"), toml.as_bytes())?;
-    let base = resolved.stages;
+    let base = resolved.stages.clone();
 
     // The runs.
     let mut runs: Vec<(f64, PathBuf, [Outcome; 3])> = Vec::new();
@@ -422,10 +428,244 @@ pub fn run_demo(
         });
     }
 
+    if demo.detector_ablation {
+        let ablation = Ablation {
+            out,
+            data: &data,
+            train: &train,
+            held_out: &held_out,
+            config: &resolved,
+            device,
+            options,
+        };
+        ablation.run(&runs, &mut report)?;
+    }
+
     report.total_seconds = start.elapsed().as_secs_f64();
     write_json_atomic(&out.join("metrics.json"), &report)?;
     write_atomic(&out.join("report.md"), report.to_markdown().as_bytes())?;
     Ok(report)
+}
+
+/// The folder of the detector ablation's trainings in a run folder.
+pub const ABLATION_DIR: &str = "ablation";
+
+/// What the detector ablation (`demo.detector_ablation`) needs of the demo.
+struct Ablation<'a> {
+    out: &'a Path,
+    data: &'a Path,
+    train: &'a [String],
+    held_out: &'a [String],
+    /// The resolved config (training and held-out sequences filled in).
+    config: &'a DemoRunConfig,
+    device: &'a Device,
+    options: &'a StageOptions,
+}
+
+/// Where a row of the detector ablation comes from.
+enum AblationSource {
+    /// A detector a run trained already (its folder).
+    Existing(PathBuf),
+    /// A detector to train into `target` on `labels`, over the training sequences `sequences`.
+    Train {
+        labels: LabelSource,
+        sequences: Vec<String>,
+        target: PathBuf,
+    },
+}
+
+impl Ablation<'_> {
+    /// Trains (or reuses) and scores every row of the ablation into `report.detector_ablation`; a row whose
+    /// labels or training are missing is reported as missing.
+    ///
+    /// # Errors
+    /// Dataset errors; report write errors. Training and evaluation errors become missing rows.
+    fn run(&self, runs: &[(f64, PathBuf, [Outcome; 3])], report: &mut DemoReport) -> Result<(), TrainError> {
+        let rounds = self.config.stages.retrain.rounds;
+        let mut rows: Vec<(f64, String, AblationSource)> = Vec::new();
+        if let Some((fraction, run, _)) = runs.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+            let layout = RunLayout::new(run);
+            let all = self.train.to_vec();
+            let train_on = |dir: PathBuf, name: &str| AblationSource::Train {
+                labels: LabelSource::LabelSet(dir),
+                sequences: all.clone(),
+                target: run.join(ABLATION_DIR).join(name),
+            };
+            rows.push((
+                *fraction,
+                "box-fit labels only (DoubleClustering)".into(),
+                train_on(layout.boxfit_labels(), "boxfit"),
+            ));
+            rows.push((
+                *fraction,
+                "+ G_θ: gba labels (the lba stage's detector)".into(),
+                AblationSource::Existing(layout.lba_detector()),
+            ));
+            rows.push((
+                *fraction,
+                "+ tracking & local BA: lba labels".into(),
+                train_on(layout.lba_labels(), "lba-labels"),
+            ));
+            for r in 1..=rounds {
+                rows.push((
+                    *fraction,
+                    format!("+ self-retraining round {r} (74–75 m filter)"),
+                    AblationSource::Existing(layout.round_detector(r)),
+                ));
+            }
+            if rounds > 0 && self.config.stages.retrain.write_unfiltered {
+                rows.push((
+                    *fraction,
+                    format!("+ self-retraining round {rounds}, no 74–75 m filter"),
+                    train_on(
+                        layout.round_dir(rounds).join(UNFILTERED_LABELS_DIR),
+                        &format!("round-{rounds}-unfiltered"),
+                    ),
+                ));
+            }
+        }
+        // The semi-supervised comparison: x % GT alone against x % GT + pseudo labels.
+        for (fraction, run, _) in runs.iter().filter(|r| r.0 > 0.0 && r.0 < 1.0) {
+            let percent = (100.0 * fraction).round();
+            rows.push((
+                *fraction,
+                format!("{percent} % GT videos alone (no pseudo labels)"),
+                AblationSource::Train {
+                    labels: LabelSource::GroundTruth,
+                    sequences: gt_sequences(self.train, *fraction),
+                    target: run.join(ABLATION_DIR).join("gt-only"),
+                },
+            ));
+            let layout = RunLayout::new(run);
+            let last = if rounds > 0 {
+                layout.round_detector(rounds)
+            } else {
+                layout.lba_detector()
+            };
+            rows.push((
+                *fraction,
+                format!("{percent} % GT + pseudo labels (the run's final detector)"),
+                AblationSource::Existing(last),
+            ));
+        }
+        let dataset = TrackingDataset::open(self.data)?;
+        let progress = progress::bar(
+            self.options.progress,
+            rows.len() as u64,
+            "detector ablation",
+            "detectors",
+            false,
+        );
+        for (fraction, label, source) in rows {
+            let t = Instant::now();
+            let gt_count = gt_sequences(self.train, fraction).len();
+            let (dir, missing) = match source {
+                AblationSource::Existing(dir) => (dir, None),
+                AblationSource::Train {
+                    labels,
+                    sequences,
+                    target,
+                } => {
+                    let missing = self.train_one(&dataset, &labels, sequences, &target).err();
+                    (target, missing)
+                }
+            };
+            let weights = dir.join(FINAL_MODEL_DIR);
+            let mut row = DetectorRow {
+                gt_fraction: fraction,
+                gt_sequences: (gt_count, self.train.len()),
+                detector: label.clone(),
+                checkpoint: weights
+                    .strip_prefix(self.out)
+                    .unwrap_or(&weights)
+                    .display()
+                    .to_string(),
+                metrics: None,
+                missing,
+            };
+            if row.missing.is_none() {
+                if weights.join(ba2det_model::checkpoint::CONFIG_FILE).is_file() {
+                    match evaluate_detector(
+                        &weights,
+                        self.data,
+                        self.held_out,
+                        self.config.demo.eval_frame_step,
+                        &self.config.stages.detector.validation.decode,
+                        self.config.demo.max_distance,
+                        self.device,
+                    ) {
+                        Ok(e) => row.metrics = Some(e.metrics),
+                        Err(e) => row.missing = Some(format!("evaluation failed: {e}")),
+                    }
+                } else {
+                    row.missing = Some(format!("no checkpoint at {}", weights.display()));
+                }
+            }
+            report.timings.push(StepTiming {
+                run: run_name(fraction),
+                step: format!("ablation: {label}"),
+                seconds: t.elapsed().as_secs_f64(),
+                outcome: row.missing.clone().unwrap_or_else(|| "done".into()),
+            });
+            report.detector_ablation.push(row);
+            progress.inc(1);
+        }
+        progress.finish_and_clear();
+        Ok(())
+    }
+
+    /// Trains (or reuses) one ablation detector into `target`: the run's detector config over `sequences`, its
+    /// epochs scaled so that it takes as many optimiser steps as the runs' detectors. Returns why it is missing
+    /// on failure.
+    fn train_one(
+        &self,
+        dataset: &TrackingDataset,
+        labels: &LabelSource,
+        sequences: Vec<String>,
+        target: &Path,
+    ) -> Result<(), String> {
+        if let LabelSource::LabelSet(dir) = labels
+            && !dir.join("label_02").is_dir()
+        {
+            return Err(format!("no labels at {}", dir.display()));
+        }
+        if sequences.is_empty() {
+            return Err("no training sequence".into());
+        }
+        let mut detector_config = self.config.stages.detector.clone();
+        // The same number of optimiser steps as the runs' detectors: fewer training frames (the GT videos
+        // alone) get proportionally more epochs.
+        let frames = |names: &[String]| -> Result<usize, String> {
+            names.iter().try_fold(0, |sum, name| {
+                let sequence = dataset.load_sequence(name).map_err(|e| e.to_string())?;
+                Ok(sum + sequence.frames.len())
+            })
+        };
+        let (all, these) = (frames(self.train)?, frames(&sequences)?);
+        if these == 0 {
+            return Err("no training frame".into());
+        }
+        detector_config.epochs = ((detector_config.epochs * all) as f64 / these as f64)
+            .round()
+            .max(1.0) as usize;
+        detector_config.data.train_sequences = sequences;
+        if self.options.progress {
+            eprintln!("demo ablation: training {}", target.display());
+        }
+        detector_on(
+            target,
+            labels,
+            dataset,
+            &detector_config,
+            self.device,
+            self.options,
+        )
+        .map(|_| ())
+        .map_err(|e| {
+            tracing::warn!("demo ablation: {} failed: {e}", target.display());
+            e.to_string()
+        })
+    }
 }
 
 #[cfg(test)]

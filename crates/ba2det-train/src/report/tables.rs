@@ -69,6 +69,10 @@ pub struct DemoReport {
     pub labels: Vec<LabelRow>,
     /// The run the ablation is from.
     pub ablation_run: String,
+    /// The method's ablation as trained detectors (`demo.detector_ablation`), each row one detector; the
+    /// semi-supervised comparison after it.
+    #[serde(default)]
+    pub detector_ablation: Vec<DetectorRow>,
     /// Wall times.
     pub timings: Vec<StepTiming>,
     /// Total wall time, seconds.
@@ -190,6 +194,30 @@ impl DemoReport {
                     .map_or("–".into(), |m| m.predictions.to_string()),
                 d.checkpoint
             );
+        }
+        if !self.detector_ablation.is_empty() {
+            let _ = writeln!(
+                s,
+                "\n### Ablation: one trained detector per row (held-out sequences, as above)\n"
+            );
+            let _ = writeln!(
+                s,
+                "| 3D GT | trained on | 3D AP@0.5 | LET-AP | LET-APL | LET-APH | LET-AP / 100 % GT | checkpoint |"
+            );
+            let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+            for d in &self.detector_ablation {
+                let ratio = self
+                    .ratio_to_full(d)
+                    .map_or("–".into(), |(l, _)| format!("{l:.2}"));
+                let _ = writeln!(
+                    s,
+                    "| {:.0} % | {} | {} | {ratio} | `{}` |",
+                    100.0 * d.gt_fraction,
+                    d.detector,
+                    metric_cells(d),
+                    d.checkpoint
+                );
+            }
         }
         let _ = writeln!(
             s,

@@ -57,13 +57,40 @@ pub(super) fn detector_on_gba_labels(
     device: &Device,
     options: &StageOptions,
 ) -> Result<(TrainSummary, bool), TrainError> {
-    let dir = layout.lba_detector();
+    detector_on(
+        &layout.lba_detector(),
+        &LabelSource::LabelSet(layout.gba_labels()),
+        dataset,
+        detector_config,
+        device,
+        options,
+    )
+}
+
+/// Trains (or reuses) a detector in `dir` on `labels` (the training sequences of `detector_config`); returns its
+/// summary and whether it was reused: as [`detector_on_gba_labels`], with the fingerprint over the label files
+/// of `labels` (a label set's, or the dataset's own `label_02`).
+///
+/// # Errors
+/// As [`detector_inputs`] and [`train_detector`]; [`TrainError::Io`] when the old summary cannot be removed.
+pub(crate) fn detector_on(
+    dir: &Path,
+    labels: &LabelSource,
+    dataset: &TrackingDataset,
+    detector_config: &TrainingConfig,
+    device: &Device,
+    options: &StageOptions,
+) -> Result<(TrainSummary, bool), TrainError> {
     let summary_path = dir.join(SUMMARY_FILE);
     let fingerprint_file = dir.join(FINGERPRINT_FILE);
+    let label_dir = match labels {
+        LabelSource::GroundTruth => dataset.root(),
+        LabelSource::LabelSet(d) => d.as_path(),
+    };
     let inputs = detector_inputs(
         CODE_VERSION,
         dataset,
-        &layout.gba_labels(),
+        label_dir,
         &detector_config.data.train_sequences,
     )?;
     let same_inputs = recorded(&fingerprint_file).as_deref() == Some(inputs.as_str());
@@ -73,7 +100,7 @@ pub(super) fn detector_on_gba_labels(
         && dir.join(FINAL_MODEL_DIR).is_dir()
         && TrainingConfig::from_toml_file(&dir.join(RUN_CONFIG_FILE)).is_ok_and(|c| &c == detector_config);
     if finished {
-        tracing::info!("lba: reusing the finished detector in {}", dir.display());
+        tracing::info!("reusing the finished detector in {}", dir.display());
         return Ok((read_json(&summary_path)?, true));
     }
     // The summary marks a finished detector: removed before the new fingerprint is recorded, so that a killed
@@ -87,11 +114,10 @@ pub(super) fn detector_on_gba_labels(
         skip_bad: options.skip_bad,
         progress: options.progress,
     };
-    let labels = LabelSource::LabelSet(layout.gba_labels());
     let summary = train_detector(
-        &dir,
+        dir,
         dataset.root(),
-        &labels,
+        labels,
         detector_config,
         device,
         &train_options,

@@ -29,7 +29,7 @@
 //! (this file); the moving-car recall is scored by [`ba2det_eval::labels`].
 
 mod config;
-mod detector;
+pub(crate) mod detector;
 mod provenance;
 mod summary;
 
