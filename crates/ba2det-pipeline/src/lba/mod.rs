@@ -13,8 +13,9 @@
 //!      ──▶ that track's 3D box (else 2D-only); modulo-π heading unless the track moved
 //! ```
 //!
-//! [`merge_labels`] combines the result with a base label set (the GBA labels: [`MergePolicy::FillMissing`];
-//! self-retraining: [`MergePolicy::Replace`]).
+//! [`merge_labels`] combines the result with a base label set ([`MergePolicy::FillMissing`]: the lba stage on
+//! the GBA labels, and self-retraining by default; [`MergePolicy::Replace`]: self-retraining with
+//! `retrain.merge = "replace"`).
 //!
 //! Split: [`config`] (settings), [`refine`] (tracking, keypoints, local BA), [`gate`] (gating and merging).
 

@@ -7,7 +7,8 @@
 //!     └▶ every frame of each training video without 3D GT           relabel::detect_sequence
 //!          └▶ 3D tracking + object-centric local BA, depth cap,     lba::refine_sequence
 //!             gated onto the given 2D boxes (2D IoU)
-//!               └▶ replaces the 3D boxes of the previous labels      lba::merge_labels(retrain.merge)
+//!               └▶ fills the lines without a 3D box in the previous   lba::merge_labels(retrain.merge)
+//!                  labels (or replaces every 3D box: merge = "replace")
 //!                  (RUN/pseudo-lba for r = 1); GT videos copied
 //!                    └▶ RUN/round-r/labels ──▶ train_detector ──▶ RUN/round-r/detector
 //!                                                                 RUN/round-r/metrics.json (marks the round done)
@@ -68,9 +69,10 @@ pub struct RetrainConfig {
     /// Also write the round's labels without the last-metre drop to `RUN/round-N/labels-unfiltered` (for the
     /// ablation of the 74–75 m filter; costs a second tracking + local BA pass per video).
     pub write_unfiltered: bool,
-    /// How the relabelled boxes join the labels the round starts from: [`MergePolicy::Replace`] (default: every
-    /// relabelled 3D box replaces the earlier one) or [`MergePolicy::FillMissing`] (only lines that had no 3D box
-    /// take one; measured: README, "How the defaults were chosen").
+    /// How the relabelled boxes join the labels the round starts from: [`MergePolicy::FillMissing`] (default:
+    /// only lines that had no 3D box take one) or [`MergePolicy::Replace`] (every relabelled 3D box replaces the
+    /// earlier one; on the benchmark it lowered label precision 83.1 → 72.1 % and the detector's LET-AP
+    /// 35.5 → 26.2 %; measured: README, "How the defaults were chosen").
     pub merge: MergePolicy,
 }
 
@@ -86,7 +88,7 @@ impl Default for RetrainConfig {
             refine: LbaConfig::default(),
             epochs: None,
             write_unfiltered: false,
-            merge: MergePolicy::Replace,
+            merge: MergePolicy::FillMissing,
         }
     }
 }
