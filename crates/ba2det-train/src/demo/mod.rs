@@ -483,7 +483,12 @@ impl Ablation<'_> {
     fn run(&self, runs: &[(f64, PathBuf, [Outcome; 3])], report: &mut DemoReport) -> Result<(), TrainError> {
         let rounds = self.config.stages.retrain.rounds;
         let mut rows: Vec<(f64, String, AblationSource)> = Vec::new();
-        if let Some((fraction, run, _)) = runs.iter().min_by(|a, b| a.0.total_cmp(&b.0)) {
+        // The method's rows need pseudo labels: a run with some videos without 3D GT.
+        if let Some((fraction, run, _)) = runs
+            .iter()
+            .filter(|r| r.0 < 1.0)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+        {
             let layout = RunLayout::new(run);
             let all = self.train.to_vec();
             let train_on = |dir: PathBuf, name: &str| AblationSource::Train {

@@ -16,7 +16,8 @@ pub struct DetectorRow {
     pub gt_fraction: f64,
     /// Training sequences with 3D ground truth / all training sequences.
     pub gt_sequences: (usize, usize),
-    /// Which detector: `lba` (trained on the GBA labels) or `round N`.
+    /// Which detector: `lba` (trained on the GBA labels) or `round N`; in the detector ablation, what it was
+    /// trained on.
     pub detector: String,
     /// The checkpoint folder, relative to the report.
     pub checkpoint: String,
