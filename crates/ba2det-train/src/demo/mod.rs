@@ -588,7 +588,15 @@ impl Ablation<'_> {
                 metrics: None,
                 missing,
             };
-            if row.missing.is_none() {
+            // A run's own detector was scored on the same held-out frames already.
+            let scored = report
+                .detectors
+                .iter()
+                .find(|d| d.checkpoint == row.checkpoint)
+                .and_then(|d| d.metrics.clone());
+            if row.missing.is_none() && scored.is_some() {
+                row.metrics = scored;
+            } else if row.missing.is_none() {
                 if weights.join(ba2det_model::checkpoint::CONFIG_FILE).is_file() {
                     match evaluate_detector(
                         &weights,
