@@ -63,17 +63,23 @@ fn scale_error_percent(ground_fit: GroundFitConfig, data: &std::path::Path) -> R
     Ok(t.scale_error_percent)
 }
 
+/// The scale error of jam seed `seed` with the default ground fit (asserted within the 5 % bar) and with
+/// `alternative`.
+fn default_and_alternative(seed: u64, alternative: GroundFitConfig) -> Result<(f64, f64)> {
+    let data = render(seed)?;
+    let default = scale_error_percent(GroundFitConfig::default(), data.path())?;
+    assert!(default <= 5.0, "seed {seed}: scale error {default} % (bar 5 %)");
+    Ok((default, scale_error_percent(alternative, data.path())?))
+}
+
 #[test]
 fn the_scale_from_the_camera_height_holds_in_a_traffic_jam() {
-    let data = render(3).unwrap();
-    // Measured: 1.9 % with the default, 12.1 % with the fitted plane alone (pitched by 2°).
-    let default = scale_error_percent(GroundFitConfig::default(), data.path()).unwrap();
-    assert!(default <= 5.0, "scale error {default} % (bar 5 %)");
+    // Measured: 1.3 % with the default, 12.1 % with the fitted plane alone (pitched by 2°).
     let fitted_only = GroundFitConfig {
         min_depth_spread_h: 0.0,
         ..GroundFitConfig::default()
     };
-    let fitted_only = scale_error_percent(fitted_only, data.path()).unwrap();
+    let (default, fitted_only) = default_and_alternative(3, fitted_only).unwrap();
     assert!(
         fitted_only > default,
         "the fitted plane alone ({fitted_only} %) should be worse here than the motion normal ({default} %)"
@@ -82,15 +88,12 @@ fn the_scale_from_the_camera_height_holds_in_a_traffic_jam() {
 
 #[test]
 fn the_height_measured_in_the_world_frame_survives_a_pitch_error() {
-    let data = render(103).unwrap();
-    // Measured: 1.5 % in the world frame, 6.8 % in the camera frame (the cameras' pitch 0.1–0.3° off).
-    let default = scale_error_percent(GroundFitConfig::default(), data.path()).unwrap();
-    assert!(default <= 5.0, "scale error {default} % (bar 5 %)");
+    // Measured: 1.4 % in the world frame, 6.8 % in the camera frame (the cameras' pitch 0.1–0.3° off).
     let camera_frame = GroundFitConfig {
         world_min_inliers: usize::MAX,
         ..GroundFitConfig::default()
     };
-    let camera_frame = scale_error_percent(camera_frame, data.path()).unwrap();
+    let (default, camera_frame) = default_and_alternative(103, camera_frame).unwrap();
     assert!(
         camera_frame > default + 2.0,
         "the camera-frame height ({camera_frame} %) should be worse here than the world-frame one ({default} %)"
