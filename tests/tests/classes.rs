@@ -1,13 +1,13 @@
 //! More than cars, end to end on a tiny rendered dataset: the generator's vans get 3D pseudo labels beside the
-//! cars (given prior, then estimated from the complete fits), and class-agnostic boxes (every box `Object`, its
-//! prior estimated) do too.
+//! cars (given prior, then estimated from the complete fits), each class gets its own G_θ, and class-agnostic
+//! boxes (every box `Object`, its prior estimated) get 3D labels too.
 
 use std::path::Path;
 
 use ba2det_data::kitti::TrackedObject;
 use ba2det_geom::boxfit::{CompletenessConfig, PriorSetting};
 use ba2det_pipeline::labels::read_label_set;
-use ba2det_train::stages::gba::{GbaConfig, GbaMode};
+use ba2det_train::stages::gba::{GbaConfig, GbaMode, LearnerStatus};
 use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
 
 /// The 3D and all label lines of `class` in `RUN/pseudo` for `sequence`.
@@ -82,6 +82,51 @@ fn a_second_class_and_class_agnostic_boxes_get_3d_pseudo_labels() {
     assert_eq!(resolved.pseudo.boxfit.prior("Van"), Some(&van.prior));
     let (van_3d, _) = lines_of(&run, "0000", "Van").unwrap();
     assert!(van_3d > 0, "no 3D Van line with the estimated prior");
+    // Every video with its 3D ground truth: nothing to estimate the prior from, and nothing needs it.
+    let all_gt = Ba2detConfig {
+        gt_fraction: 1.0,
+        ..estimated.clone()
+    };
+    let summary = run_gba(&dir.path().join("all-gt"), &data, &all_gt, &device, &options).unwrap();
+    assert!(
+        summary.priors.is_empty() && !summary.gt_sequences.is_empty(),
+        "{summary}"
+    );
+
+    // One G_θ per class: cars and vans each trained on their own complete objects, cached apart, and the
+    // funnel counts both classes.
+    let mut learners = config();
+    learners.gba = GbaConfig {
+        mode: GbaMode::Learner,
+        classes: vec!["Car".into(), "Van".into()],
+        min_complete_objects: 1,
+        samples_per_object: 1,
+        epochs: 1,
+        max_steps: Some(1),
+        ..GbaConfig::default()
+    };
+    let run = dir.path().join("learners");
+    let summary = run_gba(&run, &data, &learners, &device, &options).unwrap();
+    println!("{summary}");
+    let classes: Vec<&str> = summary.learners.iter().map(|l| l.class.as_str()).collect();
+    assert_eq!(classes, ["Car", "Van"], "{summary}");
+    for class in ["Car", "Van"] {
+        assert_eq!(summary.learner(class), LearnerStatus::Trained, "{summary}");
+        let dir = RunLayout::new(&run).gba_learner_dir(class);
+        assert!(dir.join("inputs.fingerprint").is_file(), "{}", dir.display());
+    }
+    let funnel = summary
+        .funnel
+        .as_ref()
+        .expect("the rendered dataset has 3D ground truth");
+    let vans_counted = funnel.of("Van").static_objects.gt + funnel.of("Van").moving_objects.gt;
+    assert!(vans_counted > 0, "{funnel}");
+    assert!(funnel.of("Car").static_objects.gt > 0, "{funnel}");
+    // Dropping Van from G_θ's classes keeps the car learner's checkpoint (its inputs are unchanged).
+    learners.gba.classes = vec!["Car".into()];
+    let again = run_gba(&run, &data, &learners, &device, &options).unwrap();
+    assert_eq!(again.learner("Car"), LearnerStatus::Cached, "{again}");
+    assert_eq!(again.learner("Van"), LearnerStatus::Disabled, "{again}");
 
     // Class-agnostic boxes: every box `Object`, the prior estimated; too strict a minimum is a clear error.
     for entry in std::fs::read_dir(data.join("label_02")).unwrap() {

@@ -153,9 +153,9 @@ impl RecallCount {
     }
 }
 
-/// The moving cars of a sequence's ground truth with their motion flags, or `None` when the sequence has no 3D
-/// ground truth of a moving car.
-pub fn moving_ground_truth(sequence: &Sequence) -> Option<Frames<GtObject>> {
+/// A sequence's ground truth with its motion flags, for [`moving_recall`] of `class`, or `None` when the sequence
+/// has no 3D ground truth of a moving object of that class.
+pub fn moving_ground_truth(sequence: &Sequence, class: &ObjectClass) -> Option<Frames<GtObject>> {
     let meta = sequence.meta.as_ref()?;
     let mut gt: Frames<GtObject> = Frames::new();
     let mut any = false;
@@ -164,7 +164,7 @@ pub fn moving_ground_truth(sequence: &Sequence) -> Option<Frames<GtObject>> {
     }
     for l in &sequence.labels {
         let moving = meta.is_moving(l.track_id);
-        any |= moving == Some(true) && l.object.has_3d() && l.object.class == ObjectClass::Car;
+        any |= moving == Some(true) && l.object.has_3d() && l.object.class == *class;
         if let Some(frame) = gt.get_mut(&FrameKey::new(sequence.name.clone(), l.frame)) {
             frame.push(GtObject {
                 object: l.object.clone(),
@@ -176,8 +176,14 @@ pub fn moving_ground_truth(sequence: &Sequence) -> Option<Frames<GtObject>> {
     any.then_some(gt)
 }
 
-/// Moving-car recall of `labels` (the label lines of sequence `sequence`) against `gt` at [`RECALL_BEV_IOU`].
-pub fn moving_recall(gt: &Frames<GtObject>, sequence: &str, labels: &[TrackedObject]) -> RecallCount {
+/// Recall of the moving objects of `class` by `labels` (the label lines of sequence `sequence`) against `gt` at
+/// [`RECALL_BEV_IOU`].
+pub fn moving_recall(
+    gt: &Frames<GtObject>,
+    sequence: &str,
+    labels: &[TrackedObject],
+    class: &ObjectClass,
+) -> RecallCount {
     let mut frames: Frames<KittiObject> = Frames::new();
     for l in labels {
         frames
@@ -186,6 +192,7 @@ pub fn moving_recall(gt: &Frames<GtObject>, sequence: &str, labels: &[TrackedObj
             .push(l.object.clone());
     }
     let cfg = PseudoLabelConfig {
+        class: class.clone(),
         bev_iou_thresholds: vec![RECALL_BEV_IOU],
         motion: MotionFilter::Moving,
         ..PseudoLabelConfig::default()
@@ -257,9 +264,12 @@ mod tests {
             track_id: 1,
             object: car(x, 20.0),
         };
-        let hit = moving_recall(&gt, "0000", &[line(0.0), line(6.0)]);
+        let car = ObjectClass::Car;
+        let hit = moving_recall(&gt, "0000", &[line(0.0), line(6.0)], &car);
         assert_eq!((hit.matched, hit.gt), (1, 1), "{hit:?}");
-        let mut total = moving_recall(&gt, "0000", &[line(6.0)]);
+        let vans = moving_recall(&gt, "0000", &[line(0.0)], &ObjectClass::Van);
+        assert_eq!((vans.matched, vans.gt), (0, 0), "{vans:?}");
+        let mut total = moving_recall(&gt, "0000", &[line(6.0)], &car);
         assert_eq!((total.matched, total.gt), (0, 1), "{total:?}");
         total.add(&hit);
         assert_eq!((total.matched, total.gt, total.recall()), (1, 2, 0.5));

@@ -17,7 +17,7 @@ const RECONSTRUCTION_FILE: &str = "reconstruction.json";
 /// RUN/reconstruction/SSSS/                 per-sequence SfM outputs (reconstruction.json is the cache)
 /// RUN/pseudo-boxfit/{label_02,provenance}  box-fit-only pseudo labels (the ablation baseline)
 /// RUN/pseudo/{label_02,provenance,bev}     GBA-stage labels: box fit + GBA-Learner (or 3D GT, semi-supervised)
-/// RUN/gba/                                 the GBA-Learner checkpoint and metrics
+/// RUN/gba/                                 the stage's metrics; learners/CLASS/: one GBA-Learner per class
 /// RUN/lba/detector/                        the detector trained on RUN/pseudo (a train_supervised run folder)
 /// RUN/pseudo-lba/{label_02,provenance}     RUN/pseudo plus moving-object labels from tracking + local BA
 /// RUN/round-N/{labels,detector}            self-retraining round N (1-based)
@@ -74,9 +74,14 @@ impl RunLayout {
         self.root.join("pseudo")
     }
 
-    /// `RUN/gba`: the GBA-Learner's checkpoint and metrics.
+    /// `RUN/gba`: the GBA-Learner's checkpoints and the stage's metrics.
     pub fn gba_dir(&self) -> PathBuf {
         self.root.join("gba")
+    }
+
+    /// `RUN/gba/learners/CLASS`: the GBA-Learner of one class (checkpoint, training report, fingerprint).
+    pub fn gba_learner_dir(&self, class: &str) -> PathBuf {
+        self.gba_dir().join("learners").join(class)
     }
 
     /// `RUN/lba/detector`: the detector trained on the GBA labels.

@@ -42,7 +42,7 @@ use ba2det_geom::{Box3d, Reconstruction};
 use ba2det_pipeline::labels::read_label_set;
 use ba2det_pipeline::pseudo::{IncompletePolicy, PseudoConfig, frame_labels, pseudo_label};
 use ba2det_train::stages::gba::{
-    GbaConfig, LabelledSequence, complete_objects, complete_sequence, learner::train_learner,
+    ClassLearner, GbaConfig, LabelledSequence, complete_objects, complete_sequence, learner::train_learner,
 };
 use ba2det_train::{Ba2detConfig, RunLayout, StageOptions, stages::run_gba};
 use clap::Parser;
@@ -121,9 +121,9 @@ struct Args {
     /// Classes whose size prior is estimated from their complete fits (repeatable).
     #[arg(long = "estimate")]
     estimate: Vec<String>,
-    /// G_θ's class (`GbaConfig::class`).
+    /// G_θ's classes (`GbaConfig::classes`, repeatable; none: the config's).
     #[arg(long)]
-    gba_class: Option<String>,
+    gba_class: Vec<String>,
     /// Relabels every rendered 2D box (and its hidden GT) `Object`: class-agnostic boxes with an estimated
     /// prior, scored against all vehicles.
     #[arg(long)]
@@ -297,7 +297,7 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     if args.class_agnostic {
         classes = vec![AGNOSTIC.to_string()];
         estimate.push(AGNOSTIC.to_string());
-        config.gba.class = AGNOSTIC.to_string();
+        config.gba.classes = vec![AGNOSTIC.to_string()];
     }
     if classes.is_empty() {
         classes = vec!["Car".to_string()];
@@ -309,8 +309,8 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
             .priors
             .insert(class.clone(), ba2det_geom::boxfit::PriorSetting::Estimate);
     }
-    if let Some(class) = &args.gba_class {
-        config.gba.class = class.clone();
+    if !args.gba_class.is_empty() {
+        config.gba.classes = args.gba_class.clone();
     }
     config.validate()?;
     let options = StageOptions {
@@ -388,7 +388,7 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
         let boxfit = quality(&data, &names, class, &from_set(layout.boxfit_labels()))?;
         let learned = quality(&data, &names, class, &from_set(layout.gba_labels()))?;
         let all_fitted = quality(&data, &names, class, &all_fitted_labels)?;
-        let gba = if *class == resolved.gba.class {
+        let gba = if resolved.gba.classes.contains(class) {
             "box fit + G_θ"
         } else {
             "box fit + contacts"
@@ -453,17 +453,22 @@ fn reconstruction_level(seed: u64, sequences: usize) -> Result<(), Error> {
     let train: Vec<LabelledSequence> = (0..sequences as u64)
         .map(|k| scene(seed * 100 + k).map(|(_, s)| s))
         .collect::<Result<_, _>>()?;
-    let objects = complete_objects(&train, &config.class);
+    let class = "Car";
+    let objects = complete_objects(&train, class);
     let prior = *pseudo
         .boxfit
-        .prior(&config.class)
-        .ok_or_else(|| format!("no size prior for {}", config.class))?;
+        .prior(class)
+        .ok_or_else(|| format!("no size prior for {class}"))?;
     let device = ba2det_train::default_device();
     let (model, model_config, report) =
         train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false)?;
+    let learner = ClassLearner {
+        class: class.to_string(),
+        model,
+        config: model_config,
+    };
     let (truth, held_out) = scene(seed * 100 + 99)?;
-    let (learned, asked) =
-        complete_sequence(&held_out, &model, &model_config, &config, &pseudo.boxfit, &device)?;
+    let (learned, asked) = complete_sequence(&held_out, &learner, &config, &pseudo.boxfit, &device)?;
     let records = &held_out.result.provenance.objects;
     let complete: Vec<Box3d> = records
         .iter()

@@ -172,9 +172,9 @@ pub struct StageOptions {
     pub progress: bool,
 }
 
-/// The class names of the config: every key of `pseudo.boxfit.priors`, `gba.class` and the detector's classes
+/// The class names of the config: every key of `pseudo.boxfit.priors`, `gba.classes` and the detector's classes
 /// must be class names ([`ObjectClass::parse`]: KITTI's or any open-set word), given priors must be ordered
-/// sizes, and G_θ's class must have a prior (given or `"estimate"`).
+/// sizes, and each of G_θ's classes must have a prior (given or `"estimate"`), once.
 fn validate_classes(config: &Ba2detConfig) -> Result<(), String> {
     use ba2det_data::kitti::ObjectClass;
     let name_ok = |field: &str, name: &str| match ObjectClass::parse(name) {
@@ -208,15 +208,23 @@ fn validate_classes(config: &Ba2detConfig) -> Result<(), String> {
             }
         }
     }
-    name_ok("gba.class", &config.gba.class)?;
-    if config.gba.mode == gba::GbaMode::Learner && !boxfit.priors.contains_key(&config.gba.class) {
-        return Err(format!(
-            "gba.class {:?} has no size prior: add [pseudo.boxfit.priors.{}] with its sizes or \"estimate\" \
-             (priors are given for {})",
-            config.gba.class,
-            config.gba.class,
-            boxfit.priors.keys().cloned().collect::<Vec<_>>().join(", ")
-        ));
+    if config.gba.mode == gba::GbaMode::Learner && config.gba.classes.is_empty() {
+        return Err(
+            "gba.classes: empty; name the classes G_θ completes, or set gba.mode = \"box_fit_only\"".into(),
+        );
+    }
+    for (i, class) in config.gba.classes.iter().enumerate() {
+        name_ok(&format!("gba.classes[{i}]"), class)?;
+        if config.gba.classes[..i].contains(class) {
+            return Err(format!("gba.classes: {class:?} is listed twice"));
+        }
+        if config.gba.mode == gba::GbaMode::Learner && !boxfit.priors.contains_key(class) {
+            return Err(format!(
+                "gba.classes: {class:?} has no size prior: add [pseudo.boxfit.priors.{class}] with its sizes or \
+                 \"estimate\" (priors are given for {})",
+                boxfit.priors.keys().cloned().collect::<Vec<_>>().join(", ")
+            ));
+        }
     }
     for (i, c) in config.detector.model.classes.iter().enumerate() {
         name_ok(&format!("detector.model.classes[{i}].name"), &c.name)?;
@@ -311,9 +319,14 @@ classes = [{ name = "Car", prior_hwl = [1.53, 1.63, 3.88] }, { name = "Bus", pri
         assert_eq!(boxfit.estimated_classes(), vec!["Object", "Van"]);
         assert_eq!(boxfit.prior("Bus").unwrap().max.length, 18.75);
         assert!(boxfit.prior("Van").is_none() && boxfit.prior("Truck").is_none());
-        // The resolved config written to the run folder reads back the same.
+        // `class = "Bus"` is G_θ's list of one; the resolved config written to the run folder reads back the same.
+        assert_eq!(config.gba.classes, ["Bus"]);
         let again: Ba2detConfig = toml::from_str(&config.to_toml().unwrap()).unwrap();
         assert_eq!(again, config);
+        let both = text.replace("class = \"Bus\"", "classes = [\"Bus\", \"Van\"]");
+        std::fs::write(&path, &both).unwrap();
+        let config = Ba2detConfig::from_toml_file(&path).unwrap();
+        assert_eq!(config.gba.classes, ["Bus", "Van"]);
 
         let cases = [
             (
@@ -326,7 +339,15 @@ classes = [{ name = "Car", prior_hwl = [1.53, 1.63, 3.88] }, { name = "Bus", pri
             ),
             (
                 text.replace("class = \"Bus\"", "class = \"Tractor\""),
-                "gba.class \"Tractor\" has no size prior",
+                "gba.classes: \"Tractor\" has no size prior",
+            ),
+            (
+                text.replace("class = \"Bus\"", "classes = [\"Bus\", \"Car\", \"Bus\"]"),
+                "gba.classes: \"Bus\" is listed twice",
+            ),
+            (
+                text.replace("class = \"Bus\"", "classes = [\"Car\", \"bus\"]"),
+                "gba.classes[1]: \"bus\" is no class name",
             ),
             (
                 text.replace("name = \"Bus\"", "name = \"bus\""),

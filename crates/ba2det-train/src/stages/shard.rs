@@ -187,7 +187,9 @@ mod tests {
         );
         let last = run_gba(&sharded, &data, &config, &device, &options).unwrap();
         assert_eq!(last.cached_reconstructions.len(), 2, "{last}");
-        assert_eq!(last.learner, one.learner);
+        let statuses =
+            |s: &super::super::GbaSummary| s.learners.iter().map(|l| l.status.clone()).collect::<Vec<_>>();
+        assert_eq!(statuses(&last), statuses(&one));
 
         let (a, b) = (RunLayout::new(&single), RunLayout::new(&sharded));
         for (x, y) in [

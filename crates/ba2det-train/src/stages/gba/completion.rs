@@ -2,20 +2,23 @@
 //! written for each chosen with its 2D boxes as the judge.
 
 use ba2det_geom::Box2d;
-use ba2det_model::{GbaLearner, GbaLearnerConfig};
 use ba2det_pipeline::pseudo::Provenance;
 use burn::prelude::Device;
 
 use super::GbaConfig;
 use super::evidence::ObjectEvidence;
-use super::learner::{CompletionSource, LearnedBox, predict_boxes};
+use super::learner::{ClassLearner, CompletionSource, LearnedBox, predict_boxes};
 use super::sequence::LabelledSequence;
 use crate::TrainError;
 
-/// Whether G_θ should complete object `record`: an incomplete fit, or a plausible static cluster with enough
-/// points that got no box, of the learner's class.
-fn wants_completion(record: &ba2det_pipeline::pseudo::ObjectProvenance, config: &GbaConfig) -> bool {
-    record.class == config.class
+/// Whether `class`'s G_θ should complete object `record`: an incomplete fit, or a plausible static cluster with
+/// enough points that got no box, of that class.
+fn wants_completion(
+    record: &ba2det_pipeline::pseudo::ObjectProvenance,
+    class: &str,
+    config: &GbaConfig,
+) -> bool {
+    record.class == class
         && record.point_count >= config.min_points
         && match record.provenance {
             Provenance::Incomplete => true,
@@ -24,37 +27,36 @@ fn wants_completion(record: &ba2det_pipeline::pseudo::ObjectProvenance, config: 
         }
 }
 
-/// Completes the incomplete objects of one sequence with G_θ: the boxes per object index (`None`: not asked
-/// or not confident), and how many were asked.
+/// Completes the incomplete objects of `learner`'s class in one sequence with its G_θ: the boxes per object
+/// index (`None`: not asked, of another class or not confident), and how many were asked.
 ///
 /// # Errors
 /// [`TrainError::Model`] for batching or readback failures.
 pub fn complete_sequence(
     sequence: &LabelledSequence,
-    model: &GbaLearner,
-    model_config: &GbaLearnerConfig,
+    learner: &ClassLearner,
     config: &GbaConfig,
     boxfit: &ba2det_geom::boxfit::BoxFitConfig,
     device: &Device,
 ) -> Result<(Vec<Option<LearnedBox>>, usize), TrainError> {
     let records = &sequence.result.provenance.objects;
     let mut out = vec![None; records.len()];
-    let Some(prior) = boxfit.prior(&config.class) else {
+    let Some(prior) = boxfit.prior(&learner.class) else {
         return Ok((out, 0));
     };
     let boxes = sequence.boxes();
     let asked: Vec<(usize, ObjectEvidence)> = records
         .iter()
         .enumerate()
-        .filter(|(_, r)| wants_completion(r, config))
+        .filter(|(_, r)| wants_completion(r, &learner.class, config))
         .filter_map(|(i, _)| sequence.evidence(i, &boxes).map(|e| (i, e)))
         .collect();
     let ground = sequence.reconstruction.ground_plane;
     let inputs: Vec<(&ObjectEvidence, Option<&ba2det_geom::Plane>)> =
         asked.iter().map(|(_, e)| (e, ground.as_ref())).collect();
     let predicted = predict_boxes(
-        model,
-        model_config,
+        &learner.model,
+        &learner.config,
         &inputs,
         &sequence.reconstruction.camera,
         prior,

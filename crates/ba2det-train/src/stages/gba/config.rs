@@ -22,8 +22,11 @@ pub enum GbaMode {
 pub struct GbaConfig {
     /// Learner or box fit only.
     pub mode: GbaMode,
-    /// The class G_θ learns (its box-fit prior is the size reference); other classes keep their box-fit labels.
-    pub class: String,
+    /// The classes G_θ completes, one network per class trained on that class's complete objects (its box-fit
+    /// prior is the size reference); the other classes keep their box-fit labels and ground-contact candidates.
+    /// In the config a list or one name: `classes = ["Car", "Van"]`, `class = "Car"`.
+    #[serde(alias = "class", deserialize_with = "one_or_many")]
+    pub classes: Vec<String>,
     /// Network sizes (its feature counts and prior are set by the stage).
     pub model: GbaLearnerConfig,
     /// How complete objects are degraded into training samples.
@@ -66,13 +69,13 @@ pub struct GbaConfig {
 }
 
 impl Default for GbaConfig {
-    /// Learner on, cars, 12 degraded copies per complete object, 40 epochs of batches of 32 at AdamW 2e-3
+    /// Learner on, cars only, 12 degraded copies per complete object, 40 epochs of batches of 32 at AdamW 2e-3
     /// (≈ 1 min on 2 cores for ~40 complete objects), at least 5 complete objects and 8 points, confidence
     /// ≥ 0.5, "right" at BEV IoU ≥ 0.5.
     fn default() -> Self {
         Self {
             mode: GbaMode::Learner,
-            class: "Car".into(),
+            classes: vec!["Car".into()],
             model: GbaLearnerConfig::default(),
             occlusion: OcclusionConfig::default(),
             samples_per_object: 12,
@@ -91,4 +94,18 @@ impl Default for GbaConfig {
             seed: 7,
         }
     }
+}
+
+/// A list of class names, or one name for a list of one (`class = "Car"` as written before G_θ learned several).
+fn one_or_many<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<Vec<String>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum OneOrMany {
+        One(String),
+        Many(Vec<String>),
+    }
+    Ok(match OneOrMany::deserialize(deserializer)? {
+        OneOrMany::One(name) => vec![name],
+        OneOrMany::Many(names) => names,
+    })
 }

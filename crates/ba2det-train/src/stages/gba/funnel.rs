@@ -1,15 +1,15 @@
-//! The label funnel: for every hidden ground-truth car within [`FUNNEL_MAX_DEPTH_M`] of a pseudo-labelled video,
-//! the step where it was lost, or the source of the label it got and whether that label is right (BEV IoU ≥
-//! [`FUNNEL_BEV_IOU`]).
+//! The label funnel: for every hidden ground-truth object within [`FUNNEL_MAX_DEPTH_M`] of a pseudo-labelled
+//! video, of every class that gets 3D labels (a size prior in `[pseudo.boxfit.priors]`), the step where it was
+//! lost, or the source of the label it got and whether that label is right (BEV IoU ≥ [`FUNNEL_BEV_IOU`]).
 //!
-//! Counted per 2D box (one car in one frame), separately for static and moving cars (`meta/` motion flags; cars
-//! without a flag are left out). It needs a dataset with 3D ground truth, i.e. the synthetic one; the 3D fields
+//! Counted per 2D box (one object in one frame), per class, separately for static and moving objects (`meta/`
+//! motion flags; objects without a flag are left out). It needs a dataset with 3D ground truth, i.e. the synthetic one; the 3D fields
 //! are read here for scoring only, after every label has been written, and reach no label. Written as
 //! `RUN/gba/funnel.json` and printed by the stage.
 
 use std::collections::{BTreeMap, HashMap};
 
-use ba2det_data::kitti::{ObjectClass, SequenceMeta};
+use ba2det_data::kitti::SequenceMeta;
 use ba2det_geom::cluster::ClusterOutcome;
 use ba2det_geom::contact::ContactRejection;
 use ba2det_geom::iou::bev_iou;
@@ -19,15 +19,15 @@ use serde::{Deserialize, Serialize};
 
 use super::LabelledSequence;
 
-/// Ground-truth cars farther than this (depth) are not counted, metres.
+/// Ground-truth objects farther than this (depth) are not counted, metres.
 pub const FUNNEL_MAX_DEPTH_M: f64 = 50.0;
-/// A label is right when its BEV IoU with the car reaches this.
+/// A label is right when its BEV IoU with the object reaches this.
 pub const FUNNEL_BEV_IOU: f64 = 0.5;
 
-/// The funnel of one motion class: ground-truth boxes, and how many ended at each step.
+/// The funnel of one class in one motion state: ground-truth boxes, and how many ended at each step.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct FunnelCounts {
-    /// Ground-truth car boxes counted.
+    /// Ground-truth boxes counted.
     pub gt: usize,
     /// Boxes that got a right 3D label.
     pub right: usize,
@@ -63,41 +63,67 @@ impl std::ops::AddAssign<&FunnelCounts> for FunnelCounts {
     }
 }
 
-/// The funnel of static and of moving cars.
+/// The funnel of one class's static and moving objects.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Funnel {
-    /// Static cars.
-    pub static_cars: FunnelCounts,
-    /// Moving cars.
-    pub moving_cars: FunnelCounts,
+    /// Static objects (`static_cars` in files written before the funnel counted other classes).
+    #[serde(alias = "static_cars")]
+    pub static_objects: FunnelCounts,
+    /// Moving objects.
+    #[serde(alias = "moving_cars")]
+    pub moving_objects: FunnelCounts,
 }
 
 impl std::ops::AddAssign<&Funnel> for Funnel {
     fn add_assign(&mut self, o: &Funnel) {
-        self.static_cars += &o.static_cars;
-        self.moving_cars += &o.moving_cars;
+        self.static_objects += &o.static_objects;
+        self.moving_objects += &o.moving_objects;
     }
 }
 
-/// `RUN/gba/funnel.json`: per sequence and in total.
+/// The funnels of a video or of a run, by class name.
+pub type ClassFunnels = BTreeMap<String, Funnel>;
+
+/// `RUN/gba/funnel.json`: per class, in total and per sequence.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct FunnelReport {
-    /// All sequences together.
-    pub total: Funnel,
-    /// By sequence.
-    pub sequences: BTreeMap<String, Funnel>,
+    /// All sequences together, by class.
+    pub total: ClassFunnels,
+    /// By sequence, then class.
+    pub sequences: BTreeMap<String, ClassFunnels>,
+}
+
+impl FunnelReport {
+    /// Adds the funnels of sequence `name`.
+    pub fn add(&mut self, name: &str, funnels: ClassFunnels) {
+        for (class, f) in &funnels {
+            *self.total.entry(class.clone()).or_default() += f;
+        }
+        self.sequences.insert(name.to_string(), funnels);
+    }
+
+    /// The funnel of `class` over all sequences (empty when it had no ground truth).
+    pub fn of(&self, class: &str) -> Funnel {
+        self.total.get(class).cloned().unwrap_or_default()
+    }
 }
 
 impl std::fmt::Display for FunnelReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        for (name, counts) in [
-            ("static", &self.total.static_cars),
-            ("moving", &self.total.moving_cars),
-        ] {
+        let rows = self.total.iter().flat_map(|(class, funnel)| {
+            [
+                (class, "static", &funnel.static_objects),
+                (class, "moving", &funnel.moving_objects),
+            ]
+        });
+        for (class, name, counts) in rows {
+            if counts.gt == 0 {
+                continue;
+            }
             writeln!(
                 f,
-                "  funnel, {name} cars ≤ {FUNNEL_MAX_DEPTH_M:.0} m: {} boxes, {} right at BEV IoU {FUNNEL_BEV_IOU} \
-                 ({:.1} %)",
+                "  funnel, {name} {class} ≤ {FUNNEL_MAX_DEPTH_M:.0} m: {} boxes, {} right at BEV IoU \
+                 {FUNNEL_BEV_IOU} ({:.1} %)",
                 counts.gt,
                 counts.right,
                 100.0 * counts.recall()
@@ -161,13 +187,14 @@ fn lost_step(record: &ObjectProvenance, chosen_elsewhere: bool) -> String {
     format!("lost: {verdict}; candidate: {contact}")
 }
 
-/// The funnel of one sequence: `result` is its final label set (the stage's `RUN/pseudo` lines for it).
-/// `None` when the sequence has no 3D ground truth or no motion flags.
-pub fn sequence_funnel(
+/// The funnels of one sequence for each of `classes` (by name): `result` is its final label set (the stage's
+/// `RUN/pseudo` lines for it). `None` when the sequence has no 3D ground truth or no motion flags.
+pub fn sequence_funnel<'a>(
     sequence: &LabelledSequence,
     result: &PseudoLabels,
     meta: Option<&SequenceMeta>,
-) -> Option<Funnel> {
+    classes: impl IntoIterator<Item = &'a str>,
+) -> Option<ClassFunnels> {
     let meta = meta?;
     let mut owner: HashMap<BoxRef, usize> = HashMap::new();
     for (o, object) in result.objects.iter().enumerate() {
@@ -175,7 +202,10 @@ pub fn sequence_funnel(
             owner.insert(*b, o);
         }
     }
-    let mut funnel = Funnel::default();
+    let mut funnels: ClassFunnels = classes
+        .into_iter()
+        .map(|c| (c.to_string(), Funnel::default()))
+        .collect();
     let mut any = false;
     let mut line = 0usize;
     for (i, frame) in sequence.frames.iter().enumerate() {
@@ -186,12 +216,15 @@ pub fn sequence_funnel(
                 continue;
             };
             any = true;
-            if input.object.class != ObjectClass::Car || gt.center().z > FUNNEL_MAX_DEPTH_M {
+            let Some(funnel) = funnels.get_mut(input.object.class.as_str()) else {
+                continue;
+            };
+            if gt.center().z > FUNNEL_MAX_DEPTH_M {
                 continue;
             }
             let counts = match meta.is_moving(input.track_id) {
-                Some(true) => &mut funnel.moving_cars,
-                Some(false) => &mut funnel.static_cars,
+                Some(true) => &mut funnel.moving_objects,
+                Some(false) => &mut funnel.static_objects,
                 None => continue,
             };
             let Some(&o) = owner.get(&BoxRef {
@@ -220,5 +253,5 @@ pub fn sequence_funnel(
             }
         }
     }
-    any.then_some(funnel)
+    any.then_some(funnels)
 }

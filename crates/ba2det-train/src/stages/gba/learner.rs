@@ -35,6 +35,16 @@ pub struct CompleteObject {
     pub camera: PinholeCamera,
 }
 
+/// One class's trained G_θ.
+pub struct ClassLearner {
+    /// The class it completes.
+    pub class: String,
+    /// The network.
+    pub model: GbaLearner,
+    /// Its config (feature counts, the class prior's mean size).
+    pub config: GbaLearnerConfig,
+}
+
 /// What training did.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainReport {

@@ -5,14 +5,15 @@
 //! training sequences ─┬ gt_fraction's share ─ 3D ground truth ───────────────────────────────┐
 //!                     └ the rest ─ SfM (RUN/reconstruction/SSSS, cached) ─ clustering + box fit ┤
 //!                                          │                  └▶ RUN/pseudo-boxfit (ablation)  │
-//!                complete objects ─ degraded copies ─ train G_θ (RUN/gba, cached)              │
-//!                incomplete objects ─ G_θ ─ confident boxes ─────────────────────────────────▶ RUN/pseudo
+//!       complete objects of a class ─ degraded copies ─ train its G_θ (RUN/gba/learners/CLASS, cached) │
+//!       incomplete objects of the class ─ its G_θ ─ confident boxes ───────────────────────────▶ RUN/pseudo
 //! ```
 //! No 3D ground truth is read for the pseudo-labelled sequences (it is drawn in the pictures only). Moving
 //! objects and objects without a usable cluster stay 2D-only. With fewer complete objects than
-//! [`GbaConfig::min_complete_objects`] the learner is not trained and `RUN/pseudo` gets the box-fit labels.
-//! A G_θ checkpoint in `RUN/gba` is reused only while the fingerprint of its inputs (config, reconstructions,
-//! box-fit labels, as 64-bit FNV-1a) is the one recorded with it.
+//! [`GbaConfig::min_complete_objects`] a class's learner is not trained and its objects get the box-fit
+//! labels. One G_θ per class of [`GbaConfig::classes`]; a checkpoint in `RUN/gba/learners/CLASS` is reused only
+//! while the fingerprint of its inputs (config, reconstructions, box-fit labels, as 64-bit FNV-1a) is the one
+//! recorded with it.
 //!
 //! Split into the config section (`config.rs`), the reconstruction step (`reconstruction.rs`), the box-fit step
 //! (`sequence.rs`), the object evidence and its encoding ([`evidence`]), the training samples ([`occlusion`]),
@@ -43,7 +44,7 @@ use ba2det_data::kitti::dataset::Sequence;
 use ba2det_pipeline::pseudo::{frame_labels, pseudo_label};
 use burn::prelude::Device;
 
-use self::cache::trained_or_cached_learner;
+use self::cache::trained_or_cached_learners;
 use self::output::{
     ProvenanceCounts, write_boxfit_set, write_final_set, write_ground_truth_set, write_two_d_set,
 };
@@ -55,11 +56,12 @@ use crate::TrainError;
 
 pub use self::completion::{complete_sequence, with_contacts};
 pub use self::config::{GbaConfig, GbaMode};
+pub use self::learner::ClassLearner;
 pub use self::priors::PRIORS_FILE;
 pub use self::sequence::{LabelledSequence, complete_objects};
-pub use self::summary::{GbaSummary, GbaTimings, LearnerStatus};
+pub use self::summary::{GbaSummary, GbaTimings, LearnerStatus, LearnerSummary};
 
-/// File of the training report inside `RUN/gba`.
+/// File of a learner's training report inside `RUN/gba/learners/CLASS`.
 pub const TRAINING_FILE: &str = "training.json";
 /// File of the stage's metrics inside `RUN/gba`.
 pub const METRICS_FILE: &str = "metrics.json";
@@ -116,8 +118,7 @@ pub fn run_gba(
         boxfit_counts: ProvenanceCounts::default(),
         final_counts: ProvenanceCounts::default(),
         labels_3d: (0, 0),
-        learner: LearnerStatus::Disabled,
-        training: None,
+        learners: Vec::new(),
         completion: (0, 0),
         timings,
         labels: layout.gba_labels(),
@@ -186,34 +187,42 @@ pub fn run_gba(
         });
     }
 
-    // Pass 2: the learner, trained on the complete objects of every sequence (or loaded from the run).
+    // Pass 2: one learner per class, trained on that class's complete objects of every sequence (or loaded
+    // from the run).
     let t = Instant::now();
-    let learner = trained_or_cached_learner(&layout, &labelled, config, device, options, &mut summary)?;
+    let learners = trained_or_cached_learners(&layout, &labelled, config, device, options, &mut summary)?;
     timings.training_s = t.elapsed().as_secs_f64();
 
     // Pass 3: completion and the final label set.
     let t = Instant::now();
     let mut funnel = funnel::FunnelReport::default();
+    let funnel_classes: Vec<&str> = config.pseudo.boxfit.priors.keys().map(String::as_str).collect();
     for (sequence, meta) in labelled.iter().zip(&metas) {
-        let (learned, asked) = match &learner {
-            Some((model, model_config)) => complete_sequence(
-                sequence,
-                model,
-                model_config,
-                &config.gba,
-                &config.pseudo.boxfit,
-                device,
-            )?,
-            None => (vec![None; sequence.result.provenance.objects.len()], 0),
-        };
+        let mut learned = vec![None; sequence.result.provenance.objects.len()];
+        for learner in &learners {
+            let (of_class, asked) =
+                complete_sequence(sequence, learner, &config.gba, &config.pseudo.boxfit, device)?;
+            let confident = of_class.iter().flatten().count();
+            if let Some(s) = summary.learners.iter_mut().find(|s| s.class == learner.class) {
+                s.completion.0 += asked;
+                s.completion.1 += confident;
+            }
+            summary.completion.0 += asked;
+            summary.completion.1 += confident;
+            // Each learner asks only for the objects of its class, so their boxes never meet.
+            for (slot, l) in learned.iter_mut().zip(of_class) {
+                if l.is_some() {
+                    *slot = l;
+                }
+            }
+        }
         let learned = with_contacts(sequence, learned);
-        summary.completion.0 += asked;
-        summary.completion.1 += learned.iter().flatten().count();
         let (counts, result) = write_final_set(&layout, sequence, &learned, write_incomplete)?;
         summary.final_counts += counts;
-        if let Some(f) = funnel::sequence_funnel(sequence, &result, meta.as_ref()) {
-            funnel.total += &f;
-            funnel.sequences.insert(sequence.name.clone(), f);
+        if let Some(f) =
+            funnel::sequence_funnel(sequence, &result, meta.as_ref(), funnel_classes.iter().copied())
+        {
+            funnel.add(&sequence.name, f);
         }
     }
     if !funnel.sequences.is_empty() {

@@ -1,7 +1,8 @@
 //! The prior step of the `gba` stage: classes whose size prior is `"estimate"` get it from their complete box
 //! fits pooled over every pseudo-labelled training video ([`ba2det_pipeline::pseudo::PriorEstimator`]), before
 //! the box fitting that uses it. The estimates go to `RUN/gba/priors.json` and into the resolved config the
-//! stage writes (`RUN/config.toml`).
+//! stage writes (`RUN/config.toml`). Without pseudo-labelled videos (every one with 3D ground truth) nothing is
+//! estimated.
 
 use std::path::Path;
 
@@ -17,7 +18,8 @@ use crate::stages::{Ba2detConfig, RunLayout, StageOptions};
 pub const PRIORS_FILE: &str = "priors.json";
 
 /// `config` with its `"estimate"` priors estimated from the videos `names` (the pseudo-labelled training
-/// videos), and the estimates; `None` when every prior is given. Reconstructions are computed or reused from
+/// videos), and the estimates; `None` when every prior is given or `names` is empty. Reconstructions are
+/// computed or reused from
 /// the run folder as pass 1 of the stage does (and cached for it); videos that cannot be loaded or
 /// reconstructed are left out here and reported by pass 1.
 ///
@@ -36,6 +38,14 @@ pub(super) fn with_estimated_priors(
     let Some(mut estimator) = PriorEstimator::new(&config.pseudo) else {
         return Ok(None);
     };
+    if names.is_empty() {
+        // Every training video has its 3D ground truth (gt_fraction 1): no box is fitted, no prior is needed.
+        tracing::info!(
+            "no pseudo-labelled video: the size priors of {} are not estimated",
+            estimator.classes().join(", ")
+        );
+        return Ok(None);
+    }
     tracing::info!(
         "estimating the size priors of {} from {} videos",
         estimator.classes().join(", "),

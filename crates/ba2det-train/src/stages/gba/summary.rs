@@ -14,7 +14,7 @@ use super::output::ProvenanceCounts;
 pub enum LearnerStatus {
     /// Trained in this invocation.
     Trained,
-    /// Loaded from `RUN/gba` (a resumed run whose reconstructions, box fits and config are unchanged).
+    /// Loaded from `RUN/gba/learners/CLASS` (a resumed run whose reconstructions, box fits and config are unchanged).
     Cached,
     /// [`GbaMode::BoxFitOnly`](super::GbaMode::BoxFitOnly) (or not run yet).
     #[default]
@@ -26,6 +26,22 @@ pub enum LearnerStatus {
         /// [`GbaConfig::min_complete_objects`](super::GbaConfig::min_complete_objects).
         needed: usize,
     },
+}
+
+/// What became of one class's G_θ.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerSummary {
+    /// The class (one of [`GbaConfig::classes`](super::GbaConfig::classes)).
+    pub class: String,
+    /// Trained, cached or why not (`learner` in the JSON, as before one learner per class: what an invocation
+    /// reused, which the kill tests leave out of the comparison).
+    #[serde(rename = "learner")]
+    pub status: LearnerStatus,
+    /// Its training, when trained now or cached with the run.
+    pub training: Option<TrainReport>,
+    /// Incomplete objects of the class G_θ was asked to complete, and how many it was confident about.
+    #[serde(default)]
+    pub completion: (usize, usize),
 }
 
 /// Wall times of the stage's parts, seconds.
@@ -63,11 +79,10 @@ pub struct GbaSummary {
     pub final_counts: ProvenanceCounts,
     /// Label lines with 3D fields in `RUN/pseudo-boxfit` and `RUN/pseudo`.
     pub labels_3d: (usize, usize),
-    /// What became of the learner.
-    pub learner: LearnerStatus,
-    /// Its training, when trained now or cached with the run.
-    pub training: Option<TrainReport>,
-    /// Incomplete objects G_θ was asked to complete, and how many it was confident about.
+    /// What became of each class's learner ([`GbaConfig::classes`](super::GbaConfig::classes) in order; empty
+    /// with box fit only).
+    pub learners: Vec<LearnerSummary>,
+    /// Incomplete objects G_θ was asked to complete, and how many it was confident about (all classes).
     pub completion: (usize, usize),
     /// Timings.
     pub timings: GbaTimings,
@@ -79,6 +94,16 @@ pub struct GbaSummary {
     /// The size priors estimated from complete objects (`RUN/gba/priors.json`), for the classes that asked.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub priors: Vec<ba2det_pipeline::pseudo::PriorEstimate>,
+}
+
+impl GbaSummary {
+    /// What became of `class`'s learner; [`LearnerStatus::Disabled`] for a class G_θ does not complete.
+    pub fn learner(&self, class: &str) -> LearnerStatus {
+        self.learners
+            .iter()
+            .find(|l| l.class == class)
+            .map_or(LearnerStatus::Disabled, |l| l.status.clone())
+    }
 }
 
 impl std::fmt::Display for GbaSummary {
@@ -117,30 +142,42 @@ impl std::fmt::Display for GbaSummary {
                 hi.length
             )?;
         }
-        let learner = match &self.learner {
-            LearnerStatus::Trained => "trained".to_string(),
-            LearnerStatus::Cached => "loaded from the run folder".to_string(),
-            LearnerStatus::Disabled => "off (box fit only)".to_string(),
-            LearnerStatus::TooFewCompleteObjects { found, needed } => {
-                format!("not trained: {found} complete objects < {needed} needed; labels are box fit only")
+        if self.learners.is_empty() {
+            writeln!(f, "  G_θ off (box fit only)")?;
+        }
+        for l in &self.learners {
+            let status = match &l.status {
+                LearnerStatus::Trained => "trained".to_string(),
+                LearnerStatus::Cached => "loaded from the run folder".to_string(),
+                LearnerStatus::Disabled => "off (box fit only)".to_string(),
+                LearnerStatus::TooFewCompleteObjects { found, needed } => {
+                    format!(
+                        "not trained: {found} complete objects < {needed} needed; labels are box fit only"
+                    )
+                }
+            };
+            write!(f, "  G_θ of {} {status}", l.class)?;
+            if let Some(t) = &l.training {
+                write!(
+                    f,
+                    " on {} objects ({} samples/epoch, {} epochs, {} steps, {:.0} s): loss {:.3} → {:.3}, {:.0} % \
+                     right",
+                    t.objects,
+                    t.samples_per_epoch,
+                    t.epochs,
+                    t.steps,
+                    t.seconds,
+                    t.first_epoch_loss[0],
+                    t.last_epoch_loss[0],
+                    100.0 * t.last_epoch_correct
+                )?;
             }
-        };
-        write!(f, "  G_θ {learner}")?;
-        if let Some(t) = &self.training {
-            write!(
+            writeln!(
                 f,
-                " on {} objects ({} samples/epoch, {} epochs, {} steps, {:.0} s): loss {:.3} → {:.3}, {:.0} % right",
-                t.objects,
-                t.samples_per_epoch,
-                t.epochs,
-                t.steps,
-                t.seconds,
-                t.first_epoch_loss[0],
-                t.last_epoch_loss[0],
-                100.0 * t.last_epoch_correct
+                "; {} of {} incomplete objects confident",
+                l.completion.1, l.completion.0
             )?;
         }
-        writeln!(f)?;
         writeln!(
             f,
             "  completion: {} of {} incomplete objects confident; final: {}; {} 3D label lines",

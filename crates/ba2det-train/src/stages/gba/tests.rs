@@ -55,6 +55,11 @@ fn the_learner_completes_held_out_synthetic_objects_at_least_as_well_as_the_fit_
     let device = Device::default();
     let (model, model_config, report) =
         train_learner(&objects, &config, &prior, &pseudo.boxfit, &device, false).unwrap();
+    let learner = super::ClassLearner {
+        class: "Car".into(),
+        model,
+        config: model_config,
+    };
     assert!(
         report.last_epoch_loss[0] < 0.7 * report.first_epoch_loss[0],
         "loss {:?} → {:?}",
@@ -69,8 +74,7 @@ fn the_learner_completes_held_out_synthetic_objects_at_least_as_well_as_the_fit_
         min_agreement: 0.0,
         ..config.clone()
     };
-    let (learned, asked) =
-        complete_sequence(&held_out, &model, &model_config, &all, &pseudo.boxfit, &device).unwrap();
+    let (learned, asked) = complete_sequence(&held_out, &learner, &all, &pseudo.boxfit, &device).unwrap();
     let truth: Vec<ba2det_geom::Box3d> = scene
         .objects
         .iter()
@@ -188,7 +192,7 @@ fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resu
     // Two sequences: the last is validation, so one is labelled.
     assert_eq!(summary.sequences, vec!["0000".to_string()]);
     assert!(matches!(
-        summary.learner,
+        summary.learner("Car"),
         LearnerStatus::TooFewCompleteObjects { needed: 1000, .. }
     ));
     let layout = RunLayout::new(&run);
@@ -269,9 +273,9 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
     };
     let (device, options) = (Device::default(), StageOptions::default());
     let first = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(first.learner, LearnerStatus::Trained, "{first}");
+    assert_eq!(first.learner("Car"), LearnerStatus::Trained, "{first}");
     let again = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(again.learner, LearnerStatus::Cached, "{again}");
+    assert_eq!(again.learner("Car"), LearnerStatus::Cached, "{again}");
 
     let labels = data.join("label_02").join("0000.txt");
     let text = std::fs::read_to_string(&labels).unwrap();
@@ -280,20 +284,20 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
     let changed = run_gba(&run, &data, &config, &device, &options).unwrap();
     // The 2D boxes are part of the reconstruction's fingerprint (they mask its tracks): it is recomputed.
     assert!(changed.cached_reconstructions.is_empty(), "{changed}");
-    assert_eq!(changed.learner, LearnerStatus::Trained, "{changed}");
+    assert_eq!(changed.learner("Car"), LearnerStatus::Trained, "{changed}");
     let last = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(last.learner, LearnerStatus::Cached, "{last}");
+    assert_eq!(last.learner("Car"), LearnerStatus::Cached, "{last}");
 
     // A changed G_θ setting trains it again (the reconstructions stay cached).
     config.gba.samples_per_object = 2;
     let retuned = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(retuned.learner, LearnerStatus::Trained, "{retuned}");
+    assert_eq!(retuned.learner("Car"), LearnerStatus::Trained, "{retuned}");
     assert!(!retuned.cached_reconstructions.is_empty(), "{retuned}");
 
     // A run folder left by an older release: the same inputs under another code version.
     let layout = RunLayout::new(&run);
     let fingerprint_file = layout
-        .gba_dir()
+        .gba_learner_dir("Car")
         .join(crate::stages::fingerprint::FINGERPRINT_FILE);
     let current = crate::stages::fingerprint::recorded(&fingerprint_file).unwrap();
     // The pseudo-labelled sequences: those with box-fit labels.
@@ -310,16 +314,16 @@ fn changed_box_fits_retrain_the_cached_learner_under_the_same_config() {
         .collect();
     let of = |version: &str| {
         let names = names.iter().map(String::as_str).collect();
-        super::cache::learner_inputs(version, &layout, names, &config).unwrap()
+        super::cache::learner_inputs(version, &layout, names, &config, "Car").unwrap()
     };
     assert_eq!(of(crate::stages::fingerprint::CODE_VERSION), current, "{names:?}");
     let older = of("ba2det 0.0.0");
     assert_ne!(older, current);
     crate::stages::fingerprint::record(&fingerprint_file, &older).unwrap();
     let upgraded = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(upgraded.learner, LearnerStatus::Trained, "{upgraded}");
+    assert_eq!(upgraded.learner("Car"), LearnerStatus::Trained, "{upgraded}");
     let cached = run_gba(&run, &data, &config, &device, &options).unwrap();
-    assert_eq!(cached.learner, LearnerStatus::Cached, "{cached}");
+    assert_eq!(cached.learner("Car"), LearnerStatus::Cached, "{cached}");
 }
 
 #[test]

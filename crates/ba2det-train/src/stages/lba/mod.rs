@@ -33,12 +33,12 @@ pub(crate) mod detector;
 mod provenance;
 mod summary;
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::time::Instant;
 
 use ba2det_data::io::{read_json, write_json_atomic};
-use ba2det_data::kitti::{TrackedObject, TrackingDataset};
+use ba2det_data::kitti::{ObjectClass, TrackedObject, TrackingDataset};
 use ba2det_eval::labels::{moving_ground_truth, moving_recall};
 use ba2det_pipeline::labels::has_label_set;
 use ba2det_pipeline::lba::{gate_detections, merge_labels, refine_sequence};
@@ -107,6 +107,13 @@ pub fn run_lba(
     let out_dir = layout.lba_labels();
     let stage_dir = run.join("lba");
     let lba = &config.lba;
+    // The detector's classes, for the moving-object recall (names the config check accepted).
+    let classes: Vec<ObjectClass> = detector_config
+        .model
+        .classes
+        .iter()
+        .filter_map(|c| ObjectClass::parse(&c.name))
+        .collect();
 
     let mut summary = LbaSummary {
         detector: weights,
@@ -143,7 +150,7 @@ pub fn run_lba(
             tracks: 0,
             refined_tracks: 0,
             moving_tracks: 0,
-            moving_recall: None,
+            moving_recall_by_class: BTreeMap::new(),
             seconds: 0.0,
         };
         let (labels, modulo_pi, tracked_modulo_pi) = if metrics.ground_truth {
@@ -170,14 +177,20 @@ pub fn run_lba(
             metrics.tracks = refined.tracks.len();
             metrics.refined_tracks = refined.tracks.iter().filter(|t| t.refined).count();
             metrics.moving_tracks = refined.tracks.iter().filter(|t| t.refined && t.moving).count();
-            if let Some(gt) = moving_ground_truth(&sequence) {
-                let (gated, _) = gate_detections(&sequence, &detections, &lba.refine);
-                metrics.moving_recall = Some(MovingRecall {
-                    gba: moving_recall(&gt, name, &base),
-                    detections: moving_recall(&gt, name, &gated),
-                    refined: moving_recall(&gt, name, &refined.labels),
-                    merged: moving_recall(&gt, name, &labels),
-                });
+            let (gated, _) = gate_detections(&sequence, &detections, &lba.refine);
+            for class in &classes {
+                let Some(gt) = moving_ground_truth(&sequence, class) else {
+                    continue;
+                };
+                let recall = MovingRecall {
+                    gba: moving_recall(&gt, name, &base, class),
+                    detections: moving_recall(&gt, name, &gated, class),
+                    refined: moving_recall(&gt, name, &refined.labels, class),
+                    merged: moving_recall(&gt, name, &labels, class),
+                };
+                metrics
+                    .moving_recall_by_class
+                    .insert(class.as_str().to_string(), recall);
             }
             (labels, modulo_pi, refined.modulo_pi_tracks)
         };
@@ -198,11 +211,15 @@ pub fn run_lba(
         write_json_atomic(&metrics_path, &metrics)?;
         summary.sequences.push(metrics);
     }
-    let mut total: Option<MovingRecall> = None;
-    for r in summary.sequences.iter().filter_map(|s| s.moving_recall.as_ref()) {
-        total.get_or_insert_with(MovingRecall::default).add(r);
+    for s in &summary.sequences {
+        for (class, r) in &s.moving_recall_by_class {
+            summary
+                .moving_recall_by_class
+                .entry(class.clone())
+                .or_default()
+                .add(r);
+        }
     }
-    summary.moving_recall = total;
     summary.seconds = start.elapsed().as_secs_f64();
     write_json_atomic(&stage_dir.join(LBA_METRICS_FILE), &summary)?;
     Ok(summary)

@@ -1,6 +1,7 @@
 //! What the `lba` stage reports: per video ([`LbaSequenceMetrics`], `RUN/lba/sequences/SSSS.json`) and over
 //! the stage ([`LbaSummary`], `RUN/lba/metrics.json`), with the moving-car recall of each label variant.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use ba2det_eval::labels::{RECALL_BEV_IOU, RecallCount};
@@ -55,8 +56,10 @@ pub struct LbaSequenceMetrics {
     pub refined_tracks: usize,
     /// Refined tracks whose heading came from their motion.
     pub moving_tracks: usize,
-    /// Moving-car recall, when the dataset has 3D ground truth with motion flags.
-    pub moving_recall: Option<MovingRecall>,
+    /// Moving-object recall by class (the detector's classes with moving objects in the 3D ground truth, when
+    /// the dataset has it with motion flags).
+    #[serde(default)]
+    pub moving_recall_by_class: BTreeMap<String, MovingRecall>,
     /// Wall time of detection + refinement, seconds.
     pub seconds: f64,
 }
@@ -76,8 +79,9 @@ pub struct LbaSummary {
     pub sequences: Vec<LbaSequenceMetrics>,
     /// Videos whose labels were reused from an earlier invocation.
     pub sequences_reused: usize,
-    /// Moving-car recall summed over the videos that have ground truth (refined videos only).
-    pub moving_recall: Option<MovingRecall>,
+    /// Moving-object recall by class, summed over the videos that have ground truth (refined videos only).
+    #[serde(default)]
+    pub moving_recall_by_class: BTreeMap<String, MovingRecall>,
     /// Wall time of this invocation, seconds.
     pub seconds: f64,
 }
@@ -126,10 +130,10 @@ impl std::fmt::Display for LbaSummary {
             sum(|s| s.refined_tracks),
             sum(|s| s.moving_tracks),
         )?;
-        if let Some(r) = &self.moving_recall {
+        for (class, r) in &self.moving_recall_by_class {
             write!(
                 f,
-                "\n  moving cars, recall at BEV IoU {RECALL_BEV_IOU} ({} GT): GBA labels {:.3}, raw detections \
+                "\n  moving {class}, recall at BEV IoU {RECALL_BEV_IOU} ({} GT): GBA labels {:.3}, raw detections \
                  {:.3}, tracking + local BA {:.3}, merged {:.3}",
                 r.merged.gt,
                 r.gba.recall(),

@@ -68,11 +68,12 @@ fn moving_recall_is_one_for_the_ground_truth_and_zero_for_2d_only_moving_lines()
     let layout = RunLayout::new(dir.path().join("run"));
     write_gba_labels(&data, &layout);
     let s = dataset.load_sequence(&dataset.sequence_names()[0]).unwrap();
-    let gt = moving_ground_truth(&s).expect("the synthetic sequence has moving cars");
-    let all = moving_recall(&gt, &s.name, &s.labels);
+    let car = ba2det_data::kitti::ObjectClass::Car;
+    let gt = moving_ground_truth(&s, &car).expect("the synthetic sequence has moving cars");
+    let all = moving_recall(&gt, &s.name, &s.labels, &car);
     assert!(all.gt > 0 && all.matched == all.gt, "{all:?}");
     let (gba, _) = read_label_set(&layout.gba_labels(), &s.name).unwrap();
-    let none = moving_recall(&gt, &s.name, &gba);
+    let none = moving_recall(&gt, &s.name, &gba, &car);
     assert_eq!((none.matched, none.gt), (0, all.gt), "{none:?}");
 }
 
@@ -109,7 +110,10 @@ fn the_stage_writes_a_label_set_and_metrics_and_a_second_run_reuses_them() {
         first.sequences[0].merged_3d >= first.sequences[0].gba_3d,
         "{first}"
     );
-    assert!(first.sequences[0].moving_recall.is_some(), "{first}");
+    assert!(
+        first.sequences[0].moving_recall_by_class.contains_key("Car"),
+        "{first}"
+    );
     assert!(run.join("lba").join(LBA_METRICS_FILE).is_file());
     let provenance: LbaSequenceProvenance =
         read_json(&RunLayout::provenance_file(&layout.lba_labels(), name)).unwrap();
