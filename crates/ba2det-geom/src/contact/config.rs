@@ -51,6 +51,11 @@ pub struct ContactConfig {
     /// by a nearer object, occluded or at the border: a car in a parked row). Its partial boxes and points leave
     /// the yaw loose; standing along the road is then the likelier pose.
     pub hidden_road_yaw_sigma: f64,
+    /// A static box across the road (yaw more than 30° off the road direction) is refitted standing along the
+    /// road, and that fit is kept when its agreement with the 2D boxes is at most this much lower: a car in a
+    /// parked row seen end-on shows only slivers, which a box across the road at the size prior's bounds explains
+    /// as well. 0 switches it off.
+    pub along_road_tolerance: f64,
     /// A moving trajectory that travelled less than this is a static object the static model could not explain:
     /// no candidate, metres.
     pub min_moving_travel_m: f64,
@@ -91,6 +96,7 @@ impl Default for ContactConfig {
             lateral_sigma_mps: 0.3,
             road_yaw_sigma: 0.2,
             hidden_road_yaw_sigma: 0.05,
+            along_road_tolerance: 0.03,
             min_moving_travel_m: 1.0,
             min_heading_travel_m: 2.0,
             max_speed_mps: 40.0,
@@ -108,7 +114,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 20] = [
+        let checks: [(&'static str, f64, bool); 21] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -123,6 +129,11 @@ impl ContactConfig {
                 "contact hidden_road_yaw_sigma (≥ 0)",
                 self.hidden_road_yaw_sigma,
                 self.hidden_road_yaw_sigma >= 0.0,
+            ),
+            (
+                "contact along_road_tolerance (in [0, 1])",
+                self.along_road_tolerance,
+                unit(self.along_road_tolerance),
             ),
             (
                 "contact min_moving_travel_m (≥ 0)",

@@ -281,9 +281,32 @@ pub fn fit_track(
     let Some((static_v, _)) = best else {
         return Err(ContactRejection::TooFewBoxes);
     };
-    let static_box = problem.box_of(&static_v, 0);
-    let static_boxes: Vec<(usize, Box3d)> = observations.iter().map(|o| (o.frame, static_box)).collect();
-    let static_agreement = per_frame_agreement(reconstruction, &problem, &static_boxes, agreement);
+    let boxes_of = |v: &[f64]| -> Vec<(usize, Box3d)> {
+        let b = problem.box_of(v, 0);
+        observations.iter().map(|o| (o.frame, b)).collect()
+    };
+    let mut static_boxes = boxes_of(&static_v);
+    let mut static_agreement = per_frame_agreement(reconstruction, &problem, &static_boxes, agreement);
+    // Across the road: refitted along it, and that box kept unless it agrees clearly worse with the 2D boxes.
+    let across = |yaw: f64, road: f64| (yaw - road).sin().abs() > std::f64::consts::FRAC_PI_6.sin();
+    if config.along_road_tolerance > 0.0
+        && let Some(road) = road_yaw(reconstruction, &observations)
+        && across(static_v[2], road)
+    {
+        let mut along = problem.clone();
+        along.road_yaw = Some(road);
+        along.road_yaw_sigma = ALONG_ROAD_SIGMA;
+        let start = [vec![static_v[0], static_v[1], road], size_start.to_vec()].concat();
+        let (v, _) = along.solve(start, config.max_iterations);
+        let boxes = boxes_of(&v);
+        let a = per_frame_agreement(reconstruction, &problem, &boxes, agreement);
+        if let (Some(a), Some(free)) = (a, static_agreement)
+            && a >= free - config.along_road_tolerance
+        {
+            static_boxes = boxes;
+            static_agreement = Some(a);
+        }
+    }
     if static_agreement.is_some_and(|a| a >= config.static_min_agreement) {
         return Ok(ContactFit {
             motion: ContactMotion::Static,
@@ -398,6 +421,10 @@ fn road_yaw(reconstruction: &Reconstruction, observations: &[ContactObservation]
     let d = b - a;
     (d.x.hypot(d.z) >= 1.0).then(|| (-d.z).atan2(d.x))
 }
+
+/// The pull towards the road direction when a static box across the road is refitted along it (on
+/// `sin(yaw − road yaw)`: about 1° off at most).
+const ALONG_ROAD_SIGMA: f64 = 0.005;
 
 /// The ground position of the object's centre suggested by one 2D box: the bottom edge's centre on the road,
 /// pushed back along the line of sight by a quarter of the prior's length + width (the visible bottom edge is the

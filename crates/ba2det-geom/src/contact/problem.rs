@@ -43,6 +43,7 @@ pub(super) struct MotionPrior {
 }
 
 /// The problem (see the module docs).
+#[derive(Clone)]
 pub(super) struct Problem<'a> {
     pub camera: &'a PinholeCamera,
     pub plane: Plane,

@@ -106,6 +106,42 @@ fn a_parked_car_is_placed_from_its_2d_boxes_and_the_road_alone() {
     }
 }
 
+/// A static box across the road is refitted along it and kept only within `along_road_tolerance` of the free
+/// fit's agreement: a car across the road whose whole boxes show it keeps its yaw with the default tolerance (the
+/// cases above), and is turned along the road when any agreement is tolerated.
+#[test]
+fn a_box_across_the_road_is_turned_along_it_only_within_the_agreement_tolerance() {
+    let r = drive(30, 1.0);
+    let truth = on_road(3.5, 22.0, Dimensions::new(1.45, 1.65, 4.2), 0.3);
+    let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
+    let obs = observations(&r, &boxes);
+    let fit_with = |along_road_tolerance: f64| {
+        let config = ContactConfig {
+            road_yaw_sigma: 0.0,
+            along_road_tolerance,
+            ..ContactConfig::default()
+        };
+        fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config).unwrap()
+    };
+    let (kept, turned) = (fit_with(0.03), fit_with(1.0));
+    let yaw = |f: &ContactFit| f.boxes_in_world[0].1.yaw;
+    assert!(angle_distance_mod_pi(yaw(&kept), 0.3) < 0.1, "yaw {}", yaw(&kept));
+    // The road's yaw: the camera's direction of travel (0.05, 0, 1) per frame; the edges of the boxes, which show
+    // a car across the road, still pull the refit a few degrees off it.
+    let road = (-1.0f64).atan2(0.05);
+    assert!(
+        angle_distance_mod_pi(yaw(&turned), road) < 0.25,
+        "yaw {} vs {road}",
+        yaw(&turned)
+    );
+    assert!(
+        turned.agreement < kept.agreement - 0.03,
+        "along the road {:.3}, across {:.3}",
+        turned.agreement,
+        kept.agreement
+    );
+}
+
 #[test]
 fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
     let r = drive(40, 0.8);
