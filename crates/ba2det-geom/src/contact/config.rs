@@ -96,7 +96,7 @@ impl Default for ContactConfig {
             lateral_sigma_mps: 0.3,
             road_yaw_sigma: 0.2,
             hidden_road_yaw_sigma: 0.05,
-            along_road_tolerance: 0.03,
+            along_road_tolerance: 0.06,
             min_moving_travel_m: 1.0,
             min_heading_travel_m: 2.0,
             max_speed_mps: 40.0,

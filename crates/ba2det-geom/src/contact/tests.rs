@@ -123,7 +123,8 @@ fn a_box_across_the_road_is_turned_along_it_only_within_the_agreement_tolerance(
         };
         fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config).unwrap()
     };
-    let (kept, turned) = (fit_with(0.03), fit_with(1.0));
+    let default = ContactConfig::default().along_road_tolerance;
+    let (kept, turned) = (fit_with(default), fit_with(1.0));
     let yaw = |f: &ContactFit| f.boxes_in_world[0].1.yaw;
     assert!(angle_distance_mod_pi(yaw(&kept), 0.3) < 0.1, "yaw {}", yaw(&kept));
     // The road's yaw: the camera's direction of travel (0.05, 0, 1) per frame; the edges of the boxes, which show
@@ -135,7 +136,7 @@ fn a_box_across_the_road_is_turned_along_it_only_within_the_agreement_tolerance(
         yaw(&turned)
     );
     assert!(
-        turned.agreement < kept.agreement - 0.03,
+        turned.agreement < kept.agreement - default,
         "along the road {:.3}, across {:.3}",
         turned.agreement,
         kept.agreement
