@@ -10,6 +10,13 @@ use crate::GeometryError;
 pub struct ContactConfig {
     /// Whether candidates are computed at all.
     pub enabled: bool,
+    /// Whether complete box fits get a candidate too, which replaces the fitted box when it agrees with the 2D
+    /// boxes by at least [`Self::complete_margin`] more (the `gba` stage decides): in parked rows seen end-on
+    /// the points of a passed car can make a "complete" cluster a metre off, where its 2D boxes still place it.
+    pub challenge_complete: bool,
+    /// How much better (trimmed mean 2D IoU of the projections) a candidate must agree with the 2D boxes than a
+    /// complete box fit to replace it.
+    pub complete_margin: f64,
     /// Fewer usable 2D boxes (registered frame, at least `min_box_height_px` tall) than this give no candidate.
     pub min_boxes: usize,
     /// Fewer 2D boxes that show the whole object (not marked occluded, no edge hidden by a nearer object or at
@@ -78,6 +85,8 @@ impl Default for ContactConfig {
     fn default() -> Self {
         Self {
             enabled: true,
+            challenge_complete: true,
+            complete_margin: 0.0,
             min_boxes: 3,
             min_clear_boxes: 3,
             min_points_for_occluded: 20,
@@ -114,7 +123,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 21] = [
+        let checks: [(&'static str, f64, bool); 22] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -129,6 +138,11 @@ impl ContactConfig {
                 "contact hidden_road_yaw_sigma (≥ 0)",
                 self.hidden_road_yaw_sigma,
                 self.hidden_road_yaw_sigma >= 0.0,
+            ),
+            (
+                "contact complete_margin (in [0, 1])",
+                self.complete_margin,
+                unit(self.complete_margin),
             ),
             (
                 "contact along_road_tolerance (in [0, 1])",

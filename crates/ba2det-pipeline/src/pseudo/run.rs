@@ -128,7 +128,8 @@ pub struct ObjectProvenance {
     pub observed: Option<Dimensions>,
     /// The fitted box in the world frame of the reconstruction.
     pub box_in_world: Option<Box3d>,
-    /// The ground-contact candidate's verdict (objects box fitting did not complete; `None`: not tried).
+    /// The ground-contact candidate's verdict (objects box fitting did not complete, and complete ones with
+    /// `[pseudo.contact] challenge_complete`; `None`: not tried).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contact: Option<ContactVerdict>,
 }
@@ -238,7 +239,8 @@ pub fn pseudo_label(
         .zip(&fits)
         .map(|(object, fit)| {
             let prior = config.boxfit.prior(&object.class)?;
-            let wanted = config.contact.enabled && !fit.as_ref().is_some_and(|f| f.complete);
+            let complete = fit.as_ref().is_some_and(|f| f.complete);
+            let wanted = config.contact.enabled && (!complete || config.contact.challenge_complete);
             wanted.then(|| {
                 let observations: Vec<ContactObservation> = object
                     .boxes

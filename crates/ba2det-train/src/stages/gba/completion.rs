@@ -160,19 +160,20 @@ pub(super) fn choose_box(
 
 /// `learned` (indexed like the clustering's objects) with the static ground-contact candidates of `sequence` in
 /// place: a candidate fills an object nothing else completed, and replaces a completion that agrees less well
-/// with the 2D boxes. Complete box fits keep their box (they are never in `learned`).
+/// with the 2D boxes. A complete box fit keeps its box unless its candidate (with `[pseudo.contact]
+/// challenge_complete`) agrees with the object's 2D boxes by at least `complete_margin` more, both scored alike
+/// (trimmed mean 2D IoU of the projections, [`ba2det_geom::boxfit::box_agreement`]).
 pub fn with_contacts(
     sequence: &LabelledSequence,
     mut learned: Vec<Option<LearnedBox>>,
+    pseudo: &ba2det_pipeline::pseudo::PseudoConfig,
 ) -> Vec<Option<LearnedBox>> {
     let records = &sequence.result.provenance.objects;
     for (i, contact) in sequence.result.contacts.iter().enumerate() {
         let (Some(c), Some(record)) = (contact, records.get(i)) else {
             continue;
         };
-        if c.motion != ba2det_geom::contact::ContactMotion::Static
-            || record.provenance == Provenance::Complete
-        {
+        if c.motion != ba2det_geom::contact::ContactMotion::Static {
             continue;
         }
         let Some(&(_, box_in_world)) = c.boxes_in_world.first() else {
@@ -184,6 +185,21 @@ pub fn with_contacts(
             agreement: Some(c.agreement),
             source: CompletionSource::Contact,
         };
+        if record.provenance == Provenance::Complete {
+            if pseudo.contact.challenge_complete
+                && let Some(fitted) = record.box_in_world
+                && let (Some(a_fit), Some(a_candidate)) = (
+                    agreement_with_boxes(sequence, i, &fitted, pseudo),
+                    agreement_with_boxes(sequence, i, &box_in_world, pseudo),
+                )
+                && a_candidate >= a_fit + pseudo.contact.complete_margin
+                && a_candidate > a_fit
+                && let Some(slot) = learned.get_mut(i)
+            {
+                *slot = Some(candidate);
+            }
+            continue;
+        }
         match learned.get_mut(i) {
             Some(slot @ None) => *slot = Some(candidate),
             Some(Some(l)) if l.agreement.is_none_or(|a| a < c.agreement) => *l = candidate,
@@ -191,4 +207,21 @@ pub fn with_contacts(
         }
     }
     learned
+}
+
+/// The trimmed mean 2D IoU of `b`'s projections with the 2D boxes of object `index` (`None`: too few
+/// untruncated frames to score).
+fn agreement_with_boxes(
+    sequence: &LabelledSequence,
+    index: usize,
+    b: &ba2det_geom::Box3d,
+    pseudo: &ba2det_pipeline::pseudo::PseudoConfig,
+) -> Option<f64> {
+    let object = sequence.result.objects.get(index)?;
+    let annotated = object.boxes.iter().filter_map(|r| {
+        let label = sequence.frames.get(r.frame)?.labels.get(r.box_index)?;
+        Some((r.frame, label.object.bbox))
+    });
+    ba2det_geom::boxfit::box_agreement(b, &sequence.reconstruction, annotated, &pseudo.boxfit.agreement)
+        .trimmed_mean_iou
 }

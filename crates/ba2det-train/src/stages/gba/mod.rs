@@ -216,7 +216,7 @@ pub fn run_gba(
                 }
             }
         }
-        let learned = with_contacts(sequence, learned);
+        let learned = with_contacts(sequence, learned, &config.pseudo);
         let (counts, result) = write_final_set(&layout, sequence, &learned, write_incomplete)?;
         summary.final_counts += counts;
         if let Some(f) =

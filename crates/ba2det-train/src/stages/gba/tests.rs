@@ -406,3 +406,67 @@ fn the_2d_boxes_choose_between_g_theta_and_the_box_fit() {
         "{chosen:?}"
     );
 }
+
+/// A complete box fit a metre and a half off is replaced by its ground-contact candidate, which its 2D boxes
+/// place better; the fit as it came stays (the candidate does not agree better by the margin), and with
+/// `challenge_complete` off nothing is replaced.
+#[test]
+fn a_complete_box_fit_that_its_2d_boxes_place_elsewhere_gives_way_to_its_ground_contact_candidate() {
+    let pseudo = PseudoConfig::default();
+    let mut found = None;
+    for seed in 31..40 {
+        let (_, sequence) = synthetic_sequence(seed, &pseudo);
+        let records = &sequence.result.provenance.objects;
+        let index = (0..records.len()).find(|&i| {
+            records[i].provenance == Provenance::Complete
+                && sequence.result.contacts[i]
+                    .as_ref()
+                    .is_some_and(|c| c.motion == ba2det_geom::contact::ContactMotion::Static)
+        });
+        if let Some(i) = index {
+            found = Some((sequence, i));
+            break;
+        }
+    }
+    let (mut sequence, i) = found.expect("no complete object with a static candidate in seeds 31–39");
+    let none = vec![None; sequence.result.provenance.objects.len()];
+    let strict = PseudoConfig {
+        contact: ba2det_geom::contact::ContactConfig {
+            complete_margin: 0.5,
+            ..pseudo.contact.clone()
+        },
+        ..pseudo.clone()
+    };
+    // As fitted: kept when the candidate must agree much better.
+    let kept = with_contacts(&sequence, none.clone(), &strict);
+    assert!(kept[i].is_none(), "{:?}", kept[i]);
+
+    // Moved 1.5 m along the line of sight of its first frame: the candidate takes its place.
+    let fitted = sequence.result.provenance.objects[i].box_in_world.unwrap();
+    let frame = sequence.result.objects[i].boxes[0].frame;
+    let camera = sequence
+        .reconstruction
+        .camera_from_world(frame)
+        .unwrap()
+        .inverse();
+    let eye = camera.transform_point(&nalgebra::Point3::origin());
+    let mut moved = fitted;
+    let ray = (fitted.bottom_center - eye).normalize();
+    moved.bottom_center += 1.5 * ray;
+    sequence.result.provenance.objects[i].box_in_world = Some(moved);
+    let replaced = with_contacts(&sequence, none.clone(), &pseudo);
+    let l = replaced[i].expect("the moved box kept its place");
+    assert_eq!(l.source, super::learner::CompletionSource::Contact);
+    assert!(
+        bev_iou(&l.box_in_world, &fitted) > bev_iou(&moved, &fitted),
+        "{l:?}"
+    );
+    let off = PseudoConfig {
+        contact: ba2det_geom::contact::ContactConfig {
+            challenge_complete: false,
+            ..pseudo.contact.clone()
+        },
+        ..pseudo
+    };
+    assert!(with_contacts(&sequence, none, &off)[i].is_none());
+}
