@@ -19,9 +19,8 @@ pub const PRIORS_FILE: &str = "priors.json";
 
 /// `config` with its `"estimate"` priors estimated from the videos `names` (the pseudo-labelled training
 /// videos), and the estimates; `None` when every prior is given or `names` is empty. Reconstructions are
-/// computed or reused from
-/// the run folder as pass 1 of the stage does (and cached for it); videos that cannot be loaded or
-/// reconstructed are left out here and reported by pass 1.
+/// computed or reused from the run folder as pass 1 of the stage does (and cached for it); videos that cannot be
+/// loaded or reconstructed are left out here and reported by pass 1.
 ///
 /// # Errors
 /// [`TrainError::Pipeline`] naming the class when it has too few complete fits; dataset and reconstruction

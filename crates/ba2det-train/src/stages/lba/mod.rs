@@ -177,11 +177,17 @@ pub fn run_lba(
             metrics.tracks = refined.tracks.len();
             metrics.refined_tracks = refined.tracks.iter().filter(|t| t.refined).count();
             metrics.moving_tracks = refined.tracks.iter().filter(|t| t.refined && t.moving).count();
-            let (gated, _) = gate_detections(&sequence, &detections, &lba.refine);
-            for class in &classes {
-                let Some(gt) = moving_ground_truth(&sequence, class) else {
-                    continue;
-                };
+            // Scored against the 3D ground truth where the dataset has it (the gating only for that).
+            let truths: Vec<(&ObjectClass, _)> = classes
+                .iter()
+                .filter_map(|class| moving_ground_truth(&sequence, class).map(|gt| (class, gt)))
+                .collect();
+            let gated = if truths.is_empty() {
+                Vec::new()
+            } else {
+                gate_detections(&sequence, &detections, &lba.refine).0
+            };
+            for (class, gt) in truths {
                 let recall = MovingRecall {
                     gba: moving_recall(&gt, name, &base, class),
                     detections: moving_recall(&gt, name, &gated, class),
