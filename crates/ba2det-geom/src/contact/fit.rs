@@ -261,7 +261,8 @@ pub fn fit_track(
     } else {
         config.road_yaw_sigma
     };
-    problem.road_yaw = road_yaw(reconstruction, &observations).filter(|_| road_yaw_sigma > 0.0);
+    let road = road_yaw(reconstruction, &observations);
+    problem.road_yaw = road.filter(|_| road_yaw_sigma > 0.0);
     problem.road_yaw_sigma = road_yaw_sigma;
     problem.points = points.iter().map(|p| (p.x, p.z)).collect();
     problem.point_sigma = config.point_sigma_m;
@@ -290,7 +291,7 @@ pub fn fit_track(
     // Across the road: refitted along it, and that box kept unless it agrees clearly worse with the 2D boxes.
     let across = |yaw: f64, road: f64| (yaw - road).sin().abs() > std::f64::consts::FRAC_PI_6.sin();
     if config.along_road_tolerance > 0.0
-        && let Some(road) = road_yaw(reconstruction, &observations)
+        && let Some(road) = road
         && across(static_v[2], road)
     {
         let mut along = problem.clone();

@@ -92,14 +92,7 @@ pub(super) fn choose_box(
     }
     let object = sequence.result.objects.get(index)?;
     let record = sequence.result.provenance.objects.get(index)?;
-    let annotated: Vec<(usize, Box2d)> = object
-        .boxes
-        .iter()
-        .filter_map(|b| {
-            let label = sequence.frames.get(b.frame)?.labels.get(b.box_index)?;
-            Some((b.frame, label.object.bbox))
-        })
-        .collect();
+    let annotated = annotated_boxes(sequence, object);
     let reconstruction = &sequence.reconstruction;
     let agreement = |b: &ba2det_geom::Box3d| {
         ba2det_geom::boxfit::box_agreement(b, reconstruction, annotated.iter().copied(), &boxfit.agreement)
@@ -218,10 +211,22 @@ fn agreement_with_boxes(
     pseudo: &ba2det_pipeline::pseudo::PseudoConfig,
 ) -> Option<f64> {
     let object = sequence.result.objects.get(index)?;
-    let annotated = object.boxes.iter().filter_map(|r| {
-        let label = sequence.frames.get(r.frame)?.labels.get(r.box_index)?;
-        Some((r.frame, label.object.bbox))
-    });
+    let annotated = annotated_boxes(sequence, object);
     ba2det_geom::boxfit::box_agreement(b, &sequence.reconstruction, annotated, &pseudo.boxfit.agreement)
         .trimmed_mean_iou
+}
+
+/// The annotated 2D boxes of a clustered object, with their frames.
+fn annotated_boxes(
+    sequence: &LabelledSequence,
+    object: &ba2det_geom::cluster::ObjectCluster,
+) -> Vec<(usize, Box2d)> {
+    object
+        .boxes
+        .iter()
+        .filter_map(|b| {
+            let label = sequence.frames.get(b.frame)?.labels.get(b.box_index)?;
+            Some((b.frame, label.object.bbox))
+        })
+        .collect()
 }
