@@ -55,6 +55,7 @@ fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
 /// Runs the command; an error is printed as one line (`error: …`, its causes joined by `: `) and the exit code is
 /// 1 (a panic, i.e. a bug, exits with 101; a usage error with clap's 2).
 fn main() -> ExitCode {
+    ba2det_train::memory::retain_freed_memory();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()

@@ -28,7 +28,7 @@ pub struct ConvBnConfig {
     #[config(default = 0.1)]
     pub momentum: f64,
     /// How the convolution is computed.
-    #[config(default = "ConvAlgorithm::Burn")]
+    #[config(default = "ConvAlgorithm::Gemm")]
     pub conv_algorithm: ConvAlgorithm,
 }
 
@@ -133,7 +133,7 @@ pub struct BasicBlockConfig {
     #[config(default = 0.1)]
     pub momentum: f64,
     /// How the convolutions are computed.
-    #[config(default = "ConvAlgorithm::Burn")]
+    #[config(default = "ConvAlgorithm::Gemm")]
     pub conv_algorithm: ConvAlgorithm,
 }
 

@@ -21,10 +21,15 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum ConvAlgorithm {
     /// burn's `conv2d` (the backend's kernel, and its default backward).
-    #[default]
     Burn,
     /// [`conv2d_im2col`]: the taps unpacked with tensor operations and one batched matrix multiply.
     Im2col,
+    /// [`crate::gemm_conv`]: im2col + faer's GEMM on the flex backend's memory, with its own backward (a
+    /// backend extension, `crate::flex_conv`); on another backend, or built without the `flex` feature,
+    /// burn's `conv2d`. The default: ×1.9–3.9 burn's speed per layer forward + backward on 2 cores
+    /// (`examples/conv_paths.rs`).
+    #[default]
+    Gemm,
 }
 
 /// A square-kernel convolution with symmetric zero padding, dilation 1 and one group, computed as im2col +
@@ -105,6 +110,18 @@ pub fn conv2d_by(
             ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1),
         ),
         ConvAlgorithm::Im2col => conv2d_im2col(x, weight, bias, stride, padding),
+        ConvAlgorithm::Gemm => {
+            #[cfg(feature = "flex")]
+            if crate::flex_conv::is_flex(&x.device()) {
+                return crate::flex_conv::gemm_conv2d(x, weight, bias, stride, padding);
+            }
+            conv2d(
+                x,
+                weight,
+                bias,
+                ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1),
+            )
+        }
     }
 }
 
@@ -115,12 +132,14 @@ pub fn conv2d_by(
 /// - `x`: `[batch, c_in, H, W]`
 /// - output: `[batch, c_out, H_out, W_out]` as `conv.forward(x)`
 ///
+/// With [`ConvAlgorithm::Gemm`], a convolution with other options runs as burn's.
+///
 /// # Panics
 /// With [`ConvAlgorithm::Im2col`], if `conv` has other options than those above.
 pub fn forward_conv(conv: &Conv2d, x: Tensor<4>, algorithm: ConvAlgorithm) -> Tensor<4> {
     match algorithm {
         ConvAlgorithm::Burn => conv.forward(x),
-        ConvAlgorithm::Im2col => {
+        ConvAlgorithm::Im2col | ConvAlgorithm::Gemm => {
             let [k, kw] = conv.kernel_size;
             let p = k / 2;
             // Only explicit padding by k / 2 on every side, or none for k = 1: `Same` pads by k / 2 too at
@@ -130,20 +149,22 @@ pub fn forward_conv(conv: &Conv2d, x: Tensor<4>, algorithm: ConvAlgorithm) -> Te
                 PaddingConfig2d::Valid => Some((0, 0, 0, 0)),
                 PaddingConfig2d::Same => None,
             };
+            let supported = k == kw
+                && conv.stride[0] == conv.stride[1]
+                && conv.dilation == [1, 1]
+                && conv.groups == 1
+                && padding == Some((p, p, p, p));
+            if !supported && algorithm == ConvAlgorithm::Gemm {
+                return conv.forward(x);
+            }
             assert!(
-                k == kw
-                    && conv.stride[0] == conv.stride[1]
-                    && conv.dilation == [1, 1]
-                    && conv.groups == 1
-                    && padding == Some((p, p, p, p)),
-                "forward_conv: im2col takes square kernels padded by k / 2, one stride, dilation 1 and one \
-                 group; got kernel {:?}, stride {:?}, dilation {:?}, groups {}, padding {padding:?}",
-                conv.kernel_size,
-                conv.stride,
-                conv.dilation,
-                conv.groups
+                supported,
+                "forward_conv: {algorithm:?} takes square kernels padded by k / 2, one stride, dilation 1 and \
+                 one group; got kernel {:?}, stride {:?}, dilation {:?}, groups {}, padding {padding:?}",
+                conv.kernel_size, conv.stride, conv.dilation, conv.groups
             );
-            conv2d_im2col(
+            conv2d_by(
+                algorithm,
                 x,
                 conv.weight.val(),
                 conv.bias.as_ref().map(|b| b.val()),
@@ -224,6 +245,9 @@ mod tests {
     #[test]
     fn im2col_matches_burns_convolution_and_its_gradients() {
         let device = Device::default();
+        // With the `flex` feature the GEMM path runs its own kernels (not burn's convolution as elsewhere).
+        #[cfg(feature = "flex")]
+        assert!(crate::flex_conv::is_flex(&device), "the tests' device is flex's");
         let mut case = 0u64;
         for kernel in [1, 3] {
             for stride in [1, 2] {
@@ -255,18 +279,21 @@ mod tests {
                                 )
                             };
                             let (y0, gx0, gw0, gb0) = run(ConvAlgorithm::Burn);
-                            let (y1, gx1, gw1, gb1) = run(ConvAlgorithm::Im2col);
-                            assert_eq!(y1.dims(), [batch, c_out, h_out, w_out], "{what}");
-                            for (name, d) in [
-                                ("values", relative_difference(y0, y1)),
-                                ("input gradients", relative_difference(gx0, gx1)),
-                                ("weight gradients", relative_difference(gw0, gw1)),
-                            ] {
-                                assert!(d < 1e-5, "{what}: {name} differ by {d}");
-                            }
-                            if let (Some(a), Some(b)) = (gb0, gb1) {
-                                let d = relative_difference(a, b);
-                                assert!(d < 1e-5, "{what}: bias gradients differ by {d}");
+                            for algorithm in [ConvAlgorithm::Im2col, ConvAlgorithm::Gemm] {
+                                let what = format!("{algorithm:?}, {what}");
+                                let (y1, gx1, gw1, gb1) = run(algorithm);
+                                assert_eq!(y1.dims(), [batch, c_out, h_out, w_out], "{what}");
+                                for (name, d) in [
+                                    ("values", relative_difference(y0.clone(), y1)),
+                                    ("input gradients", relative_difference(gx0.clone(), gx1)),
+                                    ("weight gradients", relative_difference(gw0.clone(), gw1)),
+                                ] {
+                                    assert!(d < 1e-5, "{what}: {name} differ by {d}");
+                                }
+                                if let (Some(a), Some(b)) = (gb0.clone(), gb1) {
+                                    let d = relative_difference(a, b);
+                                    assert!(d < 1e-5, "{what}: bias gradients differ by {d}");
+                                }
                             }
                         }
                     }

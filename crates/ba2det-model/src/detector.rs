@@ -264,12 +264,12 @@ pub(crate) mod tests {
         }
     }
 
-    /// Stacking the heads' 3×3 convolutions ([`HeadBatching::Stacked`]) and the im2col convolution
-    /// ([`ConvAlgorithm::Im2col`]) change how the network is computed, not what: weights saved from the
+    /// Stacking the heads' 3×3 convolutions ([`HeadBatching::Stacked`]), the im2col convolution
+    /// ([`ConvAlgorithm::Im2col`]) and the GEMM kernels ([`ConvAlgorithm::Gemm`]) change how the network is computed, not what: weights saved from the
     /// per-head, burn-convolution detector (the layout checkpoints of earlier versions have) load into each
     /// variant, which gives the same outputs and the same gradients of every parameter.
     #[test]
-    fn stacked_heads_and_im2col_give_the_per_head_outputs_and_gradients() {
+    fn stacked_heads_im2col_and_gemm_give_the_per_head_outputs_and_gradients() {
         let device = Device::default().autodiff();
         let base = DetectorConfig {
             input_width: 64,
@@ -310,6 +310,8 @@ pub(crate) mod tests {
             (HeadBatching::Stacked, ConvAlgorithm::Burn),
             (HeadBatching::PerHead, ConvAlgorithm::Im2col),
             (HeadBatching::Stacked, ConvAlgorithm::Im2col),
+            (HeadBatching::PerHead, ConvAlgorithm::Gemm),
+            (HeadBatching::Stacked, ConvAlgorithm::Gemm),
         ] {
             let what = format!("{head_batching:?}, {conv_algorithm:?}");
             let config = DetectorConfig {

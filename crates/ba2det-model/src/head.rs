@@ -62,7 +62,7 @@ pub struct HeadConfig {
     #[config(default = true)]
     pub own_hidden: bool,
     /// How the head's convolutions are computed.
-    #[config(default = "ConvAlgorithm::Burn")]
+    #[config(default = "ConvAlgorithm::Gemm")]
     pub conv_algorithm: ConvAlgorithm,
 }
 

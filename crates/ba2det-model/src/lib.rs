@@ -26,7 +26,10 @@ pub mod conv;
 pub mod decode;
 pub mod detector;
 mod error;
+#[cfg(feature = "flex")]
+pub mod flex_conv;
 pub mod gba_learner;
+pub mod gemm_conv;
 pub mod head;
 pub mod input;
 pub mod loss;

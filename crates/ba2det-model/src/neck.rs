@@ -20,7 +20,7 @@ pub struct NeckConfig {
     #[config(default = 0.1)]
     pub momentum: f64,
     /// How the convolutions are computed.
-    #[config(default = "ConvAlgorithm::Burn")]
+    #[config(default = "ConvAlgorithm::Gemm")]
     pub conv_algorithm: ConvAlgorithm,
 }
 

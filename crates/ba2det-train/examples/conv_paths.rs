@@ -1,6 +1,7 @@
-//! Times burn's `conv2d` against [`ba2det_model::conv::conv2d_im2col`] on the CPU benchmark detector's layer
-//! shapes (batch 8, 384×128 input): forward alone and forward + backward (gradients of input and weight),
-//! interleaved, median of the rounds.
+//! Times burn's `conv2d` against [`ba2det_model::conv::conv2d_im2col`] (`i2c`) and the GEMM kernels of
+//! [`ba2det_model::gemm_conv`] (`gemm`, on flex) on the CPU benchmark detector's layer shapes (batch 8, 384×128
+//! input): forward alone and forward + backward (gradients of input and weight), interleaved, median of the
+//! rounds; `x` columns are burn's time over the other's (above 1: faster than burn).
 //!
 //! ```text
 //! target/release/examples/conv_paths [--threads 2] [--rounds 5]
@@ -56,7 +57,7 @@ fn main() {
     ];
     let device = Device::default();
     let train = device.clone().autodiff();
-    let algorithms = [ConvAlgorithm::Burn, ConvAlgorithm::Im2col];
+    let algorithms = [ConvAlgorithm::Burn, ConvAlgorithm::Im2col, ConvAlgorithm::Gemm];
     println!(
         "{} rayon threads, batch {}, median of {} rounds (ms)",
         rayon::current_num_threads(),
@@ -64,15 +65,15 @@ fn main() {
         args.rounds
     );
     println!(
-        "{:<15} {:>10} {:>10} {:>6} | {:>10} {:>10} {:>6}",
-        "layer", "fwd burn", "fwd i2c", "x", "f+b burn", "f+b i2c", "x"
+        "{:<15} {:>9} {:>9} {:>5} {:>9} {:>5} | {:>9} {:>9} {:>5} {:>9} {:>5}",
+        "layer", "fwd burn", "fwd i2c", "x", "fwd gemm", "x", "f+b burn", "f+b i2c", "x", "f+b gemm", "x"
     );
     for (name, c_in, c_out, k, stride, h, w) in layers {
         let pad = k / 2;
         let x = Tensor::<4>::random([args.batch, c_in, h, w], Distribution::Normal(0.0, 1.0), &device);
         let weight = Tensor::<4>::random([c_out, c_in, k, k], Distribution::Normal(0.0, 0.1), &device);
-        let mut fwd = [Vec::new(), Vec::new()];
-        let mut both = [Vec::new(), Vec::new()];
+        let mut fwd = [Vec::new(), Vec::new(), Vec::new()];
+        let mut both = [Vec::new(), Vec::new(), Vec::new()];
         for round in 0..=args.rounds {
             for (a, &algorithm) in algorithms.iter().enumerate() {
                 let start = Instant::now();
@@ -99,12 +100,14 @@ fn main() {
                 }
             }
         }
-        let [f0, f1] = fwd.map(|v| 1e3 * median(v));
-        let [b0, b1] = both.map(|v| 1e3 * median(v));
+        let [f0, f1, f2] = fwd.map(|v| 1e3 * median(v));
+        let [b0, b1, b2] = both.map(|v| 1e3 * median(v));
         println!(
-            "{name:<15} {f0:>10.2} {f1:>10.2} {:>6.2} | {b0:>10.2} {b1:>10.2} {:>6.2}",
+            "{name:<15} {f0:>9.2} {f1:>9.2} {:>5.2} {f2:>9.2} {:>5.2} | {b0:>9.2} {b1:>9.2} {:>5.2} {b2:>9.2} {:>5.2}",
             f0 / f1,
-            b0 / b1
+            f0 / f2,
+            b0 / b1,
+            b0 / b2
         );
     }
 }

@@ -47,6 +47,11 @@ struct Args {
     /// Threads of the rayon pool every backend kernel runs on (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Leave glibc's allocator as it comes (freed memory handed back to the system) instead of
+    /// [`ba2det_train::memory::retain_freed_memory`], as the binaries call it: the path before issue 22. The
+    /// setting is the process's, so it holds for every variant of a run.
+    #[arg(long)]
+    free_memory: bool,
     /// Interleaved timing rounds; the median is printed.
     #[arg(long, default_value_t = 3)]
     rounds: usize,
@@ -158,6 +163,7 @@ fn matmul_reference(device: &Device) -> (f64, f64) {
 
 fn main() {
     let args = Args::parse();
+    let retained = !args.free_memory && ba2det_train::memory::retain_freed_memory();
     if let Some(threads) = args.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -185,9 +191,14 @@ fn main() {
     let device = Device::default();
     let train_device = device.clone().autodiff();
     println!(
-        "backend {device:?}, {} rayon threads, batch {batch_size}, {} rounds (median printed)",
+        "backend {device:?}, {} rayon threads, batch {batch_size}, {} rounds (median printed), freed memory {}",
         rayon::current_num_threads(),
-        args.rounds
+        args.rounds,
+        if retained {
+            "kept (glibc mallopt)"
+        } else {
+            "returned (allocator as it comes)"
+        }
     );
 
     // The data path, on frames rendered at KITTI's size.

@@ -23,6 +23,7 @@ pub mod detect;
 mod error;
 pub mod fuzz;
 pub mod inference;
+pub mod memory;
 pub mod relabel;
 pub mod report;
 pub mod stages;

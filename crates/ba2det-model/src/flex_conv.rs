@@ -1,0 +1,221 @@
+//! [`crate::gemm_conv`] as a burn backend extension on the flex backend, with its own autodiff backward:
+//! burn's default backward of a convolution on flex computes the input gradient as a transposed convolution
+//! and the weight gradient as a convolution whose kernel is the whole output gradient; here both are the
+//! GEMMs of [`crate::gemm_conv::backward`].
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::ops::ModuleOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{
+    Autodiff, Backend, DType, DispatchDevice, Flex, TensorData, TensorMetadata, backend_extension,
+};
+use burn::prelude::*;
+use burn::tensor::ops::ConvOptions;
+
+use crate::gemm_conv::{self, ConvShape, Wanted};
+
+/// The GEMM convolution as a backend operation (flex only; [`crate::conv::conv2d_by`] checks the device).
+#[backend_extension(Flex, Autodiff)]
+pub trait GemmConvBackend: Backend {
+    /// A convolution with a square kernel, the same `stride` and zero `padding` on both axes, dilation 1
+    /// and one group, without bias.
+    fn gemm_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self>;
+
+    /// [`Self::gemm_conv2d`] plus a bias per output channel (the extension macro takes no optional tensor).
+    fn gemm_conv2d_biased(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self>;
+}
+
+/// Whether `device` (or the device under its autodiff) is flex's.
+pub fn is_flex(device: &Device) -> bool {
+    matches!(device.as_dispatch().clone().inner(), DispatchDevice::Flex(_))
+}
+
+/// The convolution by the GEMM kernels through the backend extension.
+pub fn gemm_conv2d(
+    x: Tensor<4>,
+    weight: Tensor<4>,
+    bias: Option<Tensor<1>>,
+    stride: usize,
+    padding: usize,
+) -> Tensor<4> {
+    type D = burn::backend::Dispatch;
+    let (x, weight) = (x.into_dispatch(), weight.into_dispatch());
+    Tensor::from_dispatch(match bias {
+        Some(bias) => {
+            <D as GemmConvBackend>::gemm_conv2d_biased(x, weight, bias.into_dispatch(), stride, padding)
+        }
+        None => <D as GemmConvBackend>::gemm_conv2d(x, weight, stride, padding),
+    })
+}
+
+/// The shape of the convolution of `x` by `weight`, when both are f32 and the kernels take it.
+fn shape_of(x: &FlexTensor, weight: &FlexTensor, stride: usize, padding: usize) -> Option<ConvShape> {
+    let dims = |t: &FlexTensor| <[usize; 4]>::try_from(t.shape().as_slice()).ok();
+    if x.dtype() != DType::F32 || weight.dtype() != DType::F32 {
+        return None;
+    }
+    ConvShape::new(dims(x)?, dims(weight)?, stride, padding)
+}
+
+/// A contiguous copy of `t` only where it is not contiguous already (flex tensors share their memory).
+fn contiguous(t: &FlexTensor) -> FlexTensor {
+    t.to_contiguous()
+}
+
+/// `values` as a flex tensor of `shape`.
+fn flex_tensor(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(values, shape))
+}
+
+/// The f32 values of a contiguous flex tensor.
+fn values(t: &FlexTensor) -> &[f32] {
+    t.as_slice::<f32>()
+        .unwrap_or_else(|| unreachable!("a contiguous f32 tensor (checked by shape_of)"))
+}
+
+impl GemmConvBackend for Flex {
+    fn gemm_conv2d(x: FlexTensor, weight: FlexTensor, stride: usize, padding: usize) -> FlexTensor {
+        flex_forward(x, weight, None, stride, padding)
+    }
+
+    fn gemm_conv2d_biased(
+        x: FlexTensor,
+        weight: FlexTensor,
+        bias: FlexTensor,
+        stride: usize,
+        padding: usize,
+    ) -> FlexTensor {
+        flex_forward(x, weight, Some(bias), stride, padding)
+    }
+}
+
+/// The forward on flex tensors.
+fn flex_forward(
+    x: FlexTensor,
+    weight: FlexTensor,
+    bias: Option<FlexTensor>,
+    stride: usize,
+    padding: usize,
+) -> FlexTensor {
+    let Some(s) = shape_of(&x, &weight, stride, padding) else {
+        // Another dtype: flex's own convolution.
+        let options = ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1);
+        return Flex::conv2d(x, weight, bias, options);
+    };
+    let (x, weight) = (contiguous(&x), contiguous(&weight));
+    let bias = bias.map(|b| contiguous(&b));
+    let y = gemm_conv::forward(&s, values(&x), values(&weight), bias.as_ref().map(values));
+    flex_tensor(y, vec![s.batch, s.c_out, s.h_out, s.w_out])
+}
+
+/// The backward of [`GemmConvBackend::gemm_conv2d`]; parents: input, weight and (with `N = 3`) bias.
+#[derive(Debug)]
+struct GemmConvBackward<const N: usize>;
+
+impl<const N: usize> Backward<Flex, N> for GemmConvBackward<N> {
+    /// The input and the weight of the forward, its stride and padding.
+    type State = (FlexTensor, FlexTensor, usize, usize);
+
+    fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let (x, weight, stride, padding) = ops.state;
+        let grad = contiguous(&grads.consume::<Flex>(&ops.node));
+        let node = |i: usize| ops.parents.get(i).cloned().flatten();
+        let (node_x, node_w, node_b) = (node(0), node(1), node(2));
+        let wanted = Wanted {
+            x: node_x.is_some(),
+            weight: node_w.is_some(),
+            bias: node_b.is_some(),
+        };
+        let Some(s) = shape_of(&x, &weight, stride, padding) else {
+            unreachable!("the forward ran the GEMM kernels on these shapes")
+        };
+        let (dx, dw, db) = gemm_conv::backward(&s, values(&x), values(&weight), values(&grad), wanted);
+        if let (Some(node), Some(dx)) = (node_x, dx) {
+            grads.register::<Flex>(node.id, flex_tensor(dx, vec![s.batch, s.c_in, s.h, s.w]));
+        }
+        if let (Some(node), Some(dw)) = (node_w, dw) {
+            grads.register::<Flex>(node.id, flex_tensor(dw, vec![s.c_out, s.c_in, s.k, s.k]));
+        }
+        if let (Some(node), Some(db)) = (node_b, db) {
+            grads.register::<Flex>(node.id, flex_tensor(db, vec![s.c_out]));
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> GemmConvBackend for Autodiff<Flex, C> {
+    fn gemm_conv2d(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self> {
+        autodiff_forward::<C>(x, weight, None, stride, padding)
+    }
+
+    fn gemm_conv2d_biased(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        stride: usize,
+        padding: usize,
+    ) -> FloatTensor<Self> {
+        autodiff_forward::<C>(x, weight, Some(bias), stride, padding)
+    }
+}
+
+/// The forward on autodiff tensors over flex, registering [`GemmConvBackward`].
+fn autodiff_forward<C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<Flex, C>>,
+    weight: FloatTensor<Autodiff<Flex, C>>,
+    bias: Option<FloatTensor<Autodiff<Flex, C>>>,
+    stride: usize,
+    padding: usize,
+) -> FloatTensor<Autodiff<Flex, C>> {
+    let (x_p, w_p) = (contiguous(x.primitive()), contiguous(weight.primitive()));
+    let kernels = shape_of(&x_p, &w_p, stride, padding).is_some();
+    if !kernels {
+        let options = ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1);
+        return <Autodiff<Flex, C> as ModuleOps<Autodiff<Flex, C>>>::conv2d(x, weight, bias, options);
+    }
+    let output = flex_forward(
+        x_p.clone(),
+        w_p.clone(),
+        bias.as_ref().map(|b| b.primitive().clone()),
+        stride,
+        padding,
+    );
+    let state = (x_p, w_p, stride, padding);
+    match bias {
+        Some(bias) => match GemmConvBackward::<3>
+            .prepare::<C>([x.node(), weight.node(), bias.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(state, output),
+            OpsKind::UnTracked(prep) => prep.finish(output),
+        },
+        None => match GemmConvBackward::<2>
+            .prepare::<C>([x.node(), weight.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(state, output),
+            OpsKind::UnTracked(prep) => prep.finish(output),
+        },
+    }
+}
