@@ -144,7 +144,11 @@ impl<const N: usize> Backward<Flex, N> for GemmConvBackward<N> {
         let Some(s) = shape_of(&x, &weight, stride, padding) else {
             unreachable!("the forward ran the GEMM kernels on these shapes")
         };
-        let (dx, dw, db) = gemm_conv::backward(&s, values(&x), values(&weight), values(&grad), wanted);
+        let gemm_conv::ConvGradients {
+            x: dx,
+            weight: dw,
+            bias: db,
+        } = gemm_conv::backward(&s, values(&x), values(&weight), values(&grad), wanted);
         if let (Some(node), Some(dx)) = (node_x, dx) {
             grads.register::<Flex>(node.id, flex_tensor(dx, vec![s.batch, s.c_in, s.h, s.w]));
         }

@@ -295,18 +295,23 @@ pub struct Wanted {
     pub bias: bool,
 }
 
+/// The gradients [`backward`] computed (row-major, the shapes of the input, the weight and the bias).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConvGradients {
+    /// The input's, `[batch, c_in, H, W]`.
+    pub x: Option<Vec<f32>>,
+    /// The weight's, `[c_out, c_in, k, k]`.
+    pub weight: Option<Vec<f32>>,
+    /// The bias', `[c_out]`.
+    pub bias: Option<Vec<f32>>,
+}
+
 /// The gradients of the input, the weight and the bias (those `wanted`) of [`forward`] under the output
 /// gradient `dy: [batch, c_out, H_out, W_out]`.
 ///
 /// # Panics
 /// If a slice's length differs from its shape in `s`.
-pub fn backward(
-    s: &ConvShape,
-    x: &[f32],
-    weight: &[f32],
-    dy: &[f32],
-    wanted: Wanted,
-) -> (Option<Vec<f32>>, Option<Vec<f32>>, Option<Vec<f32>>) {
+pub fn backward(s: &ConvShape, x: &[f32], weight: &[f32], dy: &[f32], wanted: Wanted) -> ConvGradients {
     assert_eq!(
         x.len(),
         s.batch * s.image_len(),
@@ -421,7 +426,11 @@ pub fn backward(
             image(x_n, dy_n, dx_n, dw.as_deref_mut());
         }
     }
-    (dx, dw, db)
+    ConvGradients {
+        x: dx,
+        weight: dw,
+        bias: db,
+    }
 }
 
 #[cfg(test)]
@@ -558,14 +567,22 @@ mod tests {
                 weight: true,
                 bias: true,
             };
-            let (gx, gw, gb) = backward(s, &x, &weight, &r, all);
+            let ConvGradients {
+                x: gx,
+                weight: gw,
+                bias: gb,
+            } = backward(s, &x, &weight, &r, all);
             for (name, got, want) in [("input", gx, &dx), ("weight", gw, &dw), ("bias", gb, &db)] {
                 let got = got.unwrap_or_else(|| panic!("{s:?}: no {name} gradient"));
                 let d = max_difference(&got, want);
                 assert!(d < 1e-4, "{s:?}: {name} gradient differs by {d}");
             }
             // Only what is asked for is computed, and the same.
-            let (gx, gw, gb) = backward(
+            let ConvGradients {
+                x: gx,
+                weight: gw,
+                bias: gb,
+            } = backward(
                 s,
                 &x,
                 &weight,
