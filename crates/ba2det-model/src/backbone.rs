@@ -83,8 +83,52 @@ impl ConvBn {
     /// - output `[batch, channels_out, H / stride, W / stride]`
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         let x = forward_conv(&self.conv, x, self.conv_algorithm); // [batch, channels_out, H/stride, W/stride]
+        #[cfg(feature = "flex")]
+        if let Some(y) = self.fused_norm_train(&x) {
+            return y;
+        }
         let x = if self.fused { x } else { self.norm.forward(x) };
         if self.relu { self.activation.forward(x) } else { x }
+    }
+
+    /// Batch norm (+ ReLU) in training by the flex kernels of [`crate::fused_norm`] (with
+    /// [`ConvAlgorithm::Gemm`] on flex, where burn's batch norm would train: an autodiff device and the
+    /// layer's training flag on), the running statistics updated as burn's `BatchNorm` does; `None` elsewhere.
+    #[cfg(feature = "flex")]
+    fn fused_norm_train(&self, x: &Tensor<4>) -> Option<Tensor<4>> {
+        let device = x.device();
+        let applies = self.conv_algorithm == ConvAlgorithm::Gemm
+            && !self.fused
+            && device.is_autodiff()
+            && self.norm.training.is_enabled()
+            && crate::flex_conv::is_flex(&device);
+        if !applies {
+            return None;
+        }
+        let norm = &self.norm;
+        let (y, mean, variance) = crate::flex_conv::fused_batch_norm_train(
+            x.clone(),
+            norm.gamma.val(),
+            norm.beta.val(),
+            norm.epsilon,
+            self.relu,
+        );
+        let m = norm.momentum;
+        let running_mean = norm
+            .running_mean
+            .value_sync()
+            .to_device(&device)
+            .mul_scalar(1.0 - m)
+            + mean.detach().mul_scalar(m);
+        let running_var = norm
+            .running_var
+            .value_sync()
+            .to_device(&device)
+            .mul_scalar(1.0 - m)
+            + variance.detach().mul_scalar(m);
+        norm.running_mean.update(running_mean.detach());
+        norm.running_var.update(running_var.detach());
+        Some(y)
     }
 
     /// The block for inference with the batch norm folded into the convolution: with the running statistics
@@ -252,6 +296,15 @@ pub struct Backbone {
 }
 
 impl Backbone {
+    /// The stem's convolution weight and batch-norm γ (tests read their gradients: they pass through every
+    /// batch norm's backward).
+    #[cfg(test)]
+    pub(crate) fn stem_parameters(
+        &self,
+    ) -> (&burn::module::Param<Tensor<4>>, &burn::module::Param<Tensor<1>>) {
+        (&self.stem.conv.weight, &self.stem.norm.gamma)
+    }
+
     /// The backbone with every batch norm folded into its convolution ([`ConvBn::fused`]); inference only.
     pub fn fused(&self) -> Backbone {
         Backbone {

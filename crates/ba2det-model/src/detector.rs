@@ -305,7 +305,9 @@ pub(crate) mod tests {
                 .as_ref()
                 .map(|c| c.weight.grad(&grads0)),
             Some(reference.depth.output.weight.grad(&grads0)),
+            Some(reference.backbone.stem_parameters().0.grad(&grads0)),
         ];
+        let stem_gamma0 = reference.backbone.stem_parameters().1.grad(&grads0);
         for (head_batching, conv_algorithm) in [
             (HeadBatching::Stacked, ConvAlgorithm::Burn),
             (HeadBatching::PerHead, ConvAlgorithm::Im2col),
@@ -342,7 +344,20 @@ pub(crate) mod tests {
                 model.heatmap.hidden.as_ref().map(|c| c.weight.grad(&grads)),
                 model.orientation.hidden.as_ref().map(|c| c.weight.grad(&grads)),
                 Some(model.depth.output.weight.grad(&grads)),
+                Some(model.backbone.stem_parameters().0.grad(&grads)),
             ];
+            let stem_gamma = model.backbone.stem_parameters().1.grad(&grads);
+            match (&stem_gamma0, stem_gamma) {
+                (Some(a), Some(b)) => {
+                    let scale = (a.clone().abs().max().into_scalar::<f32>() as f64).max(1e-6);
+                    let diff = (a.clone() - b).abs().max().into_scalar::<f32>() as f64;
+                    assert!(
+                        diff <= 1e-3 * scale,
+                        "{what}: stem γ gradient differs by {diff} at scale {scale}"
+                    );
+                }
+                _ => panic!("{what}: stem γ gradient missing"),
+            }
             for (k, (a, b)) in weights0.iter().zip(weights).enumerate() {
                 let (a, b) = match (a.clone().flatten(), b.flatten()) {
                     (Some(a), Some(b)) => (a, b),

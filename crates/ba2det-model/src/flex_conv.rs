@@ -16,6 +16,7 @@ use burn::backend::{
 use burn::prelude::*;
 use burn::tensor::ops::ConvOptions;
 
+use crate::fused_norm::{self, NormShape};
 use crate::gemm_conv::{self, ConvShape, Wanted};
 
 /// The GEMM convolution as a backend operation (flex only; [`crate::conv::conv2d_by`] checks the device).
@@ -30,6 +31,17 @@ pub trait GemmConvBackend: Backend {
         padding: usize,
     ) -> FloatTensor<Self>;
 
+    /// Training-mode batch norm over the batch's statistics, then a ReLU where `relu`
+    /// ([`crate::fused_norm`]): the output and the batch's per-channel mean and biased variance (the last
+    /// two outside the autodiff graph).
+    fn fused_batch_norm_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+        relu: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+
     /// [`Self::gemm_conv2d`] plus a bias per output channel (the extension macro takes no optional tensor).
     fn gemm_conv2d_biased(
         x: FloatTensor<Self>,
@@ -43,6 +55,29 @@ pub trait GemmConvBackend: Backend {
 /// Whether `device` (or the device under its autodiff) is flex's.
 pub fn is_flex(device: &Device) -> bool {
     matches!(device.as_dispatch().clone().inner(), DispatchDevice::Flex(_))
+}
+
+/// Training-mode batch norm (then a ReLU where `relu`) by [`crate::fused_norm`] through the backend
+/// extension: the output and the batch's mean and variance (detached).
+pub fn fused_batch_norm_train(
+    x: Tensor<4>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    epsilon: f64,
+    relu: bool,
+) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
+    let (output, mean, variance) = <burn::backend::Dispatch as GemmConvBackend>::fused_batch_norm_train(
+        x.into_dispatch(),
+        gamma.into_dispatch(),
+        beta.into_dispatch(),
+        epsilon,
+        relu,
+    );
+    (
+        Tensor::from_dispatch(output),
+        Tensor::from_dispatch(mean),
+        Tensor::from_dispatch(variance),
+    )
 }
 
 /// The convolution by the GEMM kernels through the backend extension.
@@ -101,6 +136,33 @@ impl GemmConvBackend for Flex {
         padding: usize,
     ) -> FlexTensor {
         flex_forward(x, weight, Some(bias), stride, padding)
+    }
+
+    fn fused_batch_norm_train(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        epsilon: f64,
+        relu: bool,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let (x, gamma, beta) = (contiguous(&x), contiguous(&gamma), contiguous(&beta));
+        let s = norm_shape(&x);
+        let out = fused_norm::forward(&s, values(&x), values(&gamma), values(&beta), epsilon, relu);
+        (
+            flex_tensor(out.output, x.shape().to_vec()),
+            flex_tensor(out.mean, vec![s.channels]),
+            flex_tensor(out.variance, vec![s.channels]),
+        )
+    }
+}
+
+/// The batch-norm shape of `x: [batch, channels, …]`.
+fn norm_shape(x: &FlexTensor) -> NormShape {
+    let dims = x.shape().to_vec();
+    NormShape {
+        batch: dims[0],
+        channels: dims[1],
+        plane: dims[2..].iter().product(),
     }
 }
 
@@ -179,6 +241,85 @@ impl<C: CheckpointStrategy> GemmConvBackend for Autodiff<Flex, C> {
         padding: usize,
     ) -> FloatTensor<Self> {
         autodiff_forward::<C>(x, weight, Some(bias), stride, padding)
+    }
+
+    fn fused_batch_norm_train(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+        relu: bool,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
+        let (x_p, g_p) = (contiguous(x.primitive()), contiguous(gamma.primitive()));
+        let (output, mean, variance) =
+            Flex::fused_batch_norm_train(x_p.clone(), g_p.clone(), beta.primitive().clone(), epsilon, relu);
+        let state = NormState {
+            x: x_p,
+            gamma: g_p,
+            mean: mean.clone(),
+            variance: variance.clone(),
+            epsilon,
+            output: relu.then(|| output.clone()),
+        };
+        let output = match FusedNormBackward
+            .prepare::<C>([x.node(), gamma.node(), beta.node()])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish(state, output),
+            OpsKind::UnTracked(prep) => prep.finish(output),
+        };
+        (
+            output,
+            FloatTensor::<Self>::new(mean),
+            FloatTensor::<Self>::new(variance),
+        )
+    }
+}
+
+/// What the batch norm's backward needs of its forward.
+#[derive(Debug, Clone)]
+struct NormState {
+    x: FlexTensor,
+    gamma: FlexTensor,
+    mean: FlexTensor,
+    variance: FlexTensor,
+    epsilon: f64,
+    /// The output, for the ReLU's mask (with the ReLU only).
+    output: Option<FlexTensor>,
+}
+
+/// The backward of [`GemmConvBackend::fused_batch_norm_train`]; parents: input, γ, β.
+#[derive(Debug)]
+struct FusedNormBackward;
+
+impl Backward<Flex, 3> for FusedNormBackward {
+    type State = NormState;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let st = ops.state;
+        let grad = contiguous(&grads.consume::<Flex>(&ops.node));
+        let [node_x, node_g, node_b] = ops.parents;
+        let s = norm_shape(&st.x);
+        let (dx, dg, db) = fused_norm::backward(
+            &s,
+            values(&st.x),
+            values(&st.gamma),
+            values(&st.mean),
+            values(&st.variance),
+            st.epsilon,
+            st.output.as_ref().map(values),
+            values(&grad),
+        );
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, flex_tensor(dx, st.x.shape().to_vec()));
+        }
+        if let Some(node) = node_g {
+            grads.register::<Flex>(node.id, flex_tensor(dg, vec![s.channels]));
+        }
+        if let Some(node) = node_b {
+            grads.register::<Flex>(node.id, flex_tensor(db, vec![s.channels]));
+        }
     }
 }
 

@@ -28,6 +28,7 @@ pub mod detector;
 mod error;
 #[cfg(feature = "flex")]
 pub mod flex_conv;
+pub mod fused_norm;
 pub mod gba_learner;
 pub mod gemm_conv;
 pub mod head;
