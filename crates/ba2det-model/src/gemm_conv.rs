@@ -144,38 +144,49 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
 }
 
 /// Unpacks one image `x: [c_in, H, W]` into `col: [c_in · k², H_out · W_out]` (zeros where a tap falls in
-/// the padding).
+/// the padding); the channels in parallel when the images are not ([`ConvShape::per_image_parallel`]).
 fn im2col(s: &ConvShape, x: &[f32], col: &mut [f32]) {
+    let (per_channel, plane) = (s.k * s.k * s.pixels(), s.h * s.w);
+    if s.per_image_parallel() {
+        col.chunks_exact_mut(per_channel)
+            .zip(x.chunks_exact(plane))
+            .for_each(|(rows, plane)| im2col_channel(s, plane, rows));
+    } else {
+        col.par_chunks_exact_mut(per_channel)
+            .zip(x.par_chunks_exact(plane))
+            .for_each(|(rows, plane)| im2col_channel(s, plane, rows));
+    }
+}
+
+/// [`im2col`] of one channel: `plane: [H, W]` into its `k²` rows `[k², H_out · W_out]`.
+fn im2col_channel(s: &ConvShape, plane: &[f32], col: &mut [f32]) {
     let (k, stride, p) = (s.k, s.stride, s.padding);
     let pixels = s.pixels();
-    for c in 0..s.c_in {
-        let plane = &x[c * s.h * s.w..(c + 1) * s.h * s.w];
-        for ki in 0..k {
-            let (oh_lo, oh_hi) = s.valid_range(ki, s.h, s.h_out);
-            for kj in 0..k {
-                let (ow_lo, ow_hi) = s.valid_range(kj, s.w, s.w_out);
-                let row = &mut col[((c * k + ki) * k + kj) * pixels..][..pixels];
-                row[..oh_lo * s.w_out].fill(0.0);
-                row[oh_hi * s.w_out..].fill(0.0);
-                for oh in oh_lo..oh_hi {
-                    let ih = oh * stride + ki - p;
-                    let out = &mut row[oh * s.w_out..(oh + 1) * s.w_out];
-                    out[..ow_lo].fill(0.0);
-                    out[ow_hi..].fill(0.0);
-                    if ow_hi == ow_lo {
-                        continue;
-                    }
-                    let iw0 = ow_lo * stride + kj - p;
-                    let line = &plane[ih * s.w..(ih + 1) * s.w];
-                    if stride == 1 {
-                        out[ow_lo..ow_hi].copy_from_slice(&line[iw0..iw0 + (ow_hi - ow_lo)]);
-                    } else {
-                        for (o, v) in out[ow_lo..ow_hi]
-                            .iter_mut()
-                            .zip(line[iw0..].iter().step_by(stride))
-                        {
-                            *o = *v;
-                        }
+    for ki in 0..k {
+        let (oh_lo, oh_hi) = s.valid_range(ki, s.h, s.h_out);
+        for kj in 0..k {
+            let (ow_lo, ow_hi) = s.valid_range(kj, s.w, s.w_out);
+            let row = &mut col[(ki * k + kj) * pixels..][..pixels];
+            row[..oh_lo * s.w_out].fill(0.0);
+            row[oh_hi * s.w_out..].fill(0.0);
+            for oh in oh_lo..oh_hi {
+                let ih = oh * stride + ki - p;
+                let out = &mut row[oh * s.w_out..(oh + 1) * s.w_out];
+                out[..ow_lo].fill(0.0);
+                out[ow_hi..].fill(0.0);
+                if ow_hi == ow_lo {
+                    continue;
+                }
+                let iw0 = ow_lo * stride + kj - p;
+                let line = &plane[ih * s.w..(ih + 1) * s.w];
+                if stride == 1 {
+                    out[ow_lo..ow_hi].copy_from_slice(&line[iw0..iw0 + (ow_hi - ow_lo)]);
+                } else {
+                    for (o, v) in out[ow_lo..ow_hi]
+                        .iter_mut()
+                        .zip(line[iw0..].iter().step_by(stride))
+                    {
+                        *o = *v;
                     }
                 }
             }
@@ -184,34 +195,45 @@ fn im2col(s: &ConvShape, x: &[f32], col: &mut [f32]) {
 }
 
 /// Folds `col: [c_in · k², H_out · W_out]` back onto one image `dx: [c_in, H, W]`, adding every tap's value
-/// to the input pixel it read (`dx` is overwritten).
+/// to the input pixel it read (`dx` is overwritten); the channels in parallel when the images are not.
 fn col2im(s: &ConvShape, col: &[f32], dx: &mut [f32]) {
+    let (per_channel, plane) = (s.k * s.k * s.pixels(), s.h * s.w);
+    if s.per_image_parallel() {
+        dx.chunks_exact_mut(plane)
+            .zip(col.chunks_exact(per_channel))
+            .for_each(|(plane, rows)| col2im_channel(s, rows, plane));
+    } else {
+        dx.par_chunks_exact_mut(plane)
+            .zip(col.par_chunks_exact(per_channel))
+            .for_each(|(plane, rows)| col2im_channel(s, rows, plane));
+    }
+}
+
+/// [`col2im`] of one channel: its `k²` rows onto `plane: [H, W]` (overwritten).
+fn col2im_channel(s: &ConvShape, col: &[f32], plane: &mut [f32]) {
     let (k, stride, p) = (s.k, s.stride, s.padding);
     let pixels = s.pixels();
-    dx.fill(0.0);
-    for c in 0..s.c_in {
-        let plane = &mut dx[c * s.h * s.w..(c + 1) * s.h * s.w];
-        for ki in 0..k {
-            let (oh_lo, oh_hi) = s.valid_range(ki, s.h, s.h_out);
-            for kj in 0..k {
-                let (ow_lo, ow_hi) = s.valid_range(kj, s.w, s.w_out);
-                if ow_hi == ow_lo {
-                    continue;
-                }
-                let row = &col[((c * k + ki) * k + kj) * pixels..][..pixels];
-                for oh in oh_lo..oh_hi {
-                    let ih = oh * stride + ki - p;
-                    let iw0 = ow_lo * stride + kj - p;
-                    let src = &row[oh * s.w_out + ow_lo..oh * s.w_out + ow_hi];
-                    let line = &mut plane[ih * s.w..(ih + 1) * s.w];
-                    if stride == 1 {
-                        for (d, v) in line[iw0..iw0 + src.len()].iter_mut().zip(src) {
-                            *d += *v;
-                        }
-                    } else {
-                        for (d, v) in line[iw0..].iter_mut().step_by(stride).zip(src) {
-                            *d += *v;
-                        }
+    plane.fill(0.0);
+    for ki in 0..k {
+        let (oh_lo, oh_hi) = s.valid_range(ki, s.h, s.h_out);
+        for kj in 0..k {
+            let (ow_lo, ow_hi) = s.valid_range(kj, s.w, s.w_out);
+            if ow_hi == ow_lo {
+                continue;
+            }
+            let row = &col[(ki * k + kj) * pixels..][..pixels];
+            for oh in oh_lo..oh_hi {
+                let ih = oh * stride + ki - p;
+                let iw0 = ow_lo * stride + kj - p;
+                let src = &row[oh * s.w_out + ow_lo..oh * s.w_out + ow_hi];
+                let line = &mut plane[ih * s.w..(ih + 1) * s.w];
+                if stride == 1 {
+                    for (d, v) in line[iw0..iw0 + src.len()].iter_mut().zip(src) {
+                        *d += *v;
+                    }
+                } else {
+                    for (d, v) in line[iw0..].iter_mut().step_by(stride).zip(src) {
+                        *d += *v;
                     }
                 }
             }
