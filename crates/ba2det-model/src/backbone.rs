@@ -99,6 +99,7 @@ impl ConvBn {
         let device = x.device();
         let applies = self.conv_algorithm == ConvAlgorithm::Gemm
             && !self.fused
+            && x.dtype() == burn::tensor::DType::F32
             && device.is_autodiff()
             && self.norm.training.is_enabled()
             && crate::flex_conv::is_flex(&device);

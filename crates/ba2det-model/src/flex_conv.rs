@@ -1,7 +1,8 @@
-//! [`crate::gemm_conv`] as a burn backend extension on the flex backend, with its own autodiff backward:
-//! burn's default backward of a convolution on flex computes the input gradient as a transposed convolution
-//! and the weight gradient as a convolution whose kernel is the whole output gradient; here both are the
-//! GEMMs of [`crate::gemm_conv::backward`].
+//! [`crate::gemm_conv`] and [`crate::fused_norm`] as a burn backend extension on the flex backend, each with
+//! its own autodiff backward: burn's default backward of a convolution on flex computes the input gradient as
+//! a transposed convolution and the weight gradient as a convolution whose kernel is the whole output
+//! gradient; here both are the GEMMs of [`crate::gemm_conv::backward`]. Its batch norm is a composite of
+//! tensor operations; here two passes each way.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
@@ -19,9 +20,10 @@ use burn::tensor::ops::ConvOptions;
 use crate::fused_norm::{self, NormShape};
 use crate::gemm_conv::{self, ConvShape, Wanted};
 
-/// The GEMM convolution as a backend operation (flex only; [`crate::conv::conv2d_by`] checks the device).
+/// The GEMM convolution and the fused batch norm as backend operations (flex only; [`crate::conv::conv2d_by`]
+/// and `ConvBn` check the device and the dtype).
 #[backend_extension(Flex, Autodiff)]
-pub trait GemmConvBackend: Backend {
+pub trait FlexKernels: Backend {
     /// A convolution with a square kernel, the same `stride` and zero `padding` on both axes, dilation 1
     /// and one group, without bias.
     fn gemm_conv2d(
@@ -66,7 +68,7 @@ pub fn fused_batch_norm_train(
     epsilon: f64,
     relu: bool,
 ) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
-    let (output, mean, variance) = <burn::backend::Dispatch as GemmConvBackend>::fused_batch_norm_train(
+    let (output, mean, variance) = <burn::backend::Dispatch as FlexKernels>::fused_batch_norm_train(
         x.into_dispatch(),
         gamma.into_dispatch(),
         beta.into_dispatch(),
@@ -92,9 +94,9 @@ pub fn gemm_conv2d(
     let (x, weight) = (x.into_dispatch(), weight.into_dispatch());
     Tensor::from_dispatch(match bias {
         Some(bias) => {
-            <D as GemmConvBackend>::gemm_conv2d_biased(x, weight, bias.into_dispatch(), stride, padding)
+            <D as FlexKernels>::gemm_conv2d_biased(x, weight, bias.into_dispatch(), stride, padding)
         }
-        None => <D as GemmConvBackend>::gemm_conv2d(x, weight, stride, padding),
+        None => <D as FlexKernels>::gemm_conv2d(x, weight, stride, padding),
     })
 }
 
@@ -120,10 +122,10 @@ fn flex_tensor(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
 /// The f32 values of a contiguous flex tensor.
 fn values(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>()
-        .unwrap_or_else(|| unreachable!("a contiguous f32 tensor (checked by shape_of)"))
+        .unwrap_or_else(|| unreachable!("a contiguous f32 tensor (the callers check the dtype)"))
 }
 
-impl GemmConvBackend for Flex {
+impl FlexKernels for Flex {
     fn gemm_conv2d(x: FlexTensor, weight: FlexTensor, stride: usize, padding: usize) -> FlexTensor {
         flex_forward(x, weight, None, stride, padding)
     }
@@ -185,7 +187,7 @@ fn flex_forward(
     flex_tensor(y, vec![s.batch, s.c_out, s.h_out, s.w_out])
 }
 
-/// The backward of [`GemmConvBackend::gemm_conv2d`]; parents: input, weight and (with `N = 3`) bias.
+/// The backward of [`FlexKernels::gemm_conv2d`]; parents: input, weight and (with `N = 3`) bias.
 #[derive(Debug)]
 struct GemmConvBackward<const N: usize>;
 
@@ -223,7 +225,7 @@ impl<const N: usize> Backward<Flex, N> for GemmConvBackward<N> {
     }
 }
 
-impl<C: CheckpointStrategy> GemmConvBackend for Autodiff<Flex, C> {
+impl<C: CheckpointStrategy> FlexKernels for Autodiff<Flex, C> {
     fn gemm_conv2d(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -289,7 +291,7 @@ struct NormState {
     output: Option<FlexTensor>,
 }
 
-/// The backward of [`GemmConvBackend::fused_batch_norm_train`]; parents: input, γ, β.
+/// The backward of [`FlexKernels::fused_batch_norm_train`]; parents: input, γ, β.
 #[derive(Debug)]
 struct FusedNormBackward;
 
