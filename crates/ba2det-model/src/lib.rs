@@ -15,7 +15,9 @@
 //! Conventions: KITTI camera frame (x right, y down, z forward); the orientation head predicts the
 //! observation angle α, turned into the yaw `ry` with the ray angle at decoding. Geometry is f64
 //! (`ba2det-geom`); tensors are f32 and only [`targets`] and [`mod@decode`] cross between them. No backend
-//! generic and no backend feature: the caller picks the `Device`.
+//! generic: the caller picks the `Device`. The default `flex` feature adds our CPU kernels for burn's flex
+//! backend ([`gemm_conv`], [`fused_norm`], wired in as a backend extension), which the default
+//! [`ConvAlgorithm::Gemm`] uses on a flex device; other devices run burn's own kernels.
 
 #![deny(missing_docs)]
 
