@@ -180,15 +180,11 @@ pub fn backward(
 mod tests {
     use super::*;
 
+    /// Deterministic values in [−1.5, 2.5): a mean away from 0, as activations have.
     fn values(len: usize, seed: u64) -> Vec<f32> {
-        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        (0..len)
-            .map(|_| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                ((state >> 40) as f32 / (1u64 << 23) as f32) * 2.0 - 1.5
-            })
+        crate::gemm_conv::tests::values(len, seed)
+            .into_iter()
+            .map(|v| 2.0 * v + 0.5)
             .collect()
     }
 
