@@ -26,7 +26,7 @@ pub enum ConvAlgorithm {
     Im2col,
     /// [`crate::gemm_conv`]: im2col + faer's GEMM on the flex backend's memory, with its own backward (a
     /// backend extension, `crate::flex_conv`); on another backend, or built without the `flex` feature,
-    /// burn's `conv2d`. The default: ×1.9–3.9 burn's speed per layer forward + backward on 2 cores
+    /// burn's `conv2d`. The default: ×1.5–4.2 burn's speed per layer forward + backward on 2 cores
     /// (`examples/conv_paths.rs`).
     #[default]
     Gemm,

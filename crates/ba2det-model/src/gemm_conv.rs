@@ -132,14 +132,18 @@ thread_local! {
     static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
 }
 
-/// Runs `f` with this thread's scratch buffer resized to `len` (its contents unspecified).
+/// Runs `f` with this thread's scratch buffer resized to `len` (its contents unspecified). A thread that
+/// waits inside `f` for rayon work (parallel im2col or GEMM) may run another convolution meanwhile (work
+/// stealing, e.g. when the caller is itself a rayon task); that one gets a buffer of its own.
 fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
-    SCRATCH.with(|cell| {
-        let mut buffer = cell.borrow_mut();
-        if buffer.len() < len {
-            buffer.resize(len, 0.0);
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut buffer) => {
+            if buffer.len() < len {
+                buffer.resize(len, 0.0);
+            }
+            f(&mut buffer[..len])
         }
-        f(&mut buffer[..len])
+        Err(_) => f(&mut vec![0.0; len]),
     })
 }
 
@@ -638,6 +642,18 @@ pub(crate) mod tests {
         for _ in 0..5 {
             assert_eq!(backward(&s, &x, &weight, &r, all), first);
         }
+    }
+
+    /// A convolution run while this thread's scratch buffer is taken (as when rayon hands a waiting thread
+    /// another convolution) uses a buffer of its own and gives the same values.
+    #[test]
+    fn a_reentered_scratch_buffer_gives_way_to_a_fresh_one() {
+        let s = ConvShape::new([1, 3, 6, 7], [2, 3, 3, 3], 1, 1).unwrap_or_else(|| unreachable!("fits"));
+        let x = values(s.batch * s.image_len(), 8);
+        let weight = values(s.c_out * s.rows(), 9);
+        let alone = forward(&s, &x, &weight, None);
+        let nested = with_scratch(16, |_| forward(&s, &x, &weight, None));
+        assert_eq!(nested, alone);
     }
 
     /// The valid output range of an axis: the first and one past the last output whose tap reads inside.
