@@ -109,11 +109,6 @@ fn shape_of(x: &FlexTensor, weight: &FlexTensor, stride: usize, padding: usize) 
     ConvShape::new(dims(x)?, dims(weight)?, stride, padding)
 }
 
-/// A contiguous copy of `t` only where it is not contiguous already (flex tensors share their memory).
-fn contiguous(t: &FlexTensor) -> FlexTensor {
-    t.to_contiguous()
-}
-
 /// `values` as a flex tensor of `shape`.
 fn flex_tensor(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
@@ -147,7 +142,7 @@ impl FlexKernels for Flex {
         epsilon: f64,
         relu: bool,
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
-        let (x, gamma, beta) = (contiguous(&x), contiguous(&gamma), contiguous(&beta));
+        let (x, gamma, beta) = (x.to_contiguous(), gamma.to_contiguous(), beta.to_contiguous());
         let s = norm_shape(&x);
         let out = fused_norm::forward(&s, values(&x), values(&gamma), values(&beta), epsilon, relu);
         (
@@ -181,9 +176,19 @@ fn flex_forward(
         let options = ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1);
         return Flex::conv2d(x, weight, bias, options);
     };
-    let (x, weight) = (contiguous(&x), contiguous(&weight));
-    let bias = bias.map(|b| contiguous(&b));
-    let y = gemm_conv::forward(&s, values(&x), values(&weight), bias.as_ref().map(values));
+    forward_by_kernels(&s, &x, &weight, bias.as_ref())
+}
+
+/// The forward by [`gemm_conv::forward`], of shape `s` (checked by [`shape_of`]).
+fn forward_by_kernels(
+    s: &ConvShape,
+    x: &FlexTensor,
+    weight: &FlexTensor,
+    bias: Option<&FlexTensor>,
+) -> FlexTensor {
+    let (x, weight) = (x.to_contiguous(), weight.to_contiguous());
+    let bias = bias.map(FlexTensor::to_contiguous);
+    let y = gemm_conv::forward(s, values(&x), values(&weight), bias.as_ref().map(values));
     flex_tensor(y, vec![s.batch, s.c_out, s.h_out, s.w_out])
 }
 
@@ -192,21 +197,18 @@ fn flex_forward(
 struct GemmConvBackward<const N: usize>;
 
 impl<const N: usize> Backward<Flex, N> for GemmConvBackward<N> {
-    /// The input and the weight of the forward, its stride and padding.
-    type State = (FlexTensor, FlexTensor, usize, usize);
+    /// The input and the weight of the forward, and its shape.
+    type State = (FlexTensor, FlexTensor, ConvShape);
 
     fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
-        let (x, weight, stride, padding) = ops.state;
-        let grad = contiguous(&grads.consume::<Flex>(&ops.node));
+        let (x, weight, s) = ops.state;
+        let grad = grads.consume::<Flex>(&ops.node).to_contiguous();
         let node = |i: usize| ops.parents.get(i).cloned().flatten();
         let (node_x, node_w, node_b) = (node(0), node(1), node(2));
         let wanted = Wanted {
             x: node_x.is_some(),
             weight: node_w.is_some(),
             bias: node_b.is_some(),
-        };
-        let Some(s) = shape_of(&x, &weight, stride, padding) else {
-            unreachable!("the forward ran the GEMM kernels on these shapes")
         };
         let gemm_conv::ConvGradients {
             x: dx,
@@ -252,7 +254,7 @@ impl<C: CheckpointStrategy> FlexKernels for Autodiff<Flex, C> {
         epsilon: f64,
         relu: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
-        let (x_p, g_p) = (contiguous(x.primitive()), contiguous(gamma.primitive()));
+        let (x_p, g_p) = (x.primitive().to_contiguous(), gamma.primitive().to_contiguous());
         let (output, mean, variance) =
             Flex::fused_batch_norm_train(x_p.clone(), g_p.clone(), beta.primitive().clone(), epsilon, relu);
         let state = NormState {
@@ -300,7 +302,7 @@ impl Backward<Flex, 3> for FusedNormBackward {
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
         let st = ops.state;
-        let grad = contiguous(&grads.consume::<Flex>(&ops.node));
+        let grad = grads.consume::<Flex>(&ops.node).to_contiguous();
         let [node_x, node_g, node_b] = ops.parents;
         let s = norm_shape(&st.x);
         let (dx, dg, db) = fused_norm::backward(
@@ -333,20 +335,13 @@ fn autodiff_forward<C: CheckpointStrategy>(
     stride: usize,
     padding: usize,
 ) -> FloatTensor<Autodiff<Flex, C>> {
-    let (x_p, w_p) = (contiguous(x.primitive()), contiguous(weight.primitive()));
-    let kernels = shape_of(&x_p, &w_p, stride, padding).is_some();
-    if !kernels {
+    let (x_p, w_p) = (x.primitive().to_contiguous(), weight.primitive().to_contiguous());
+    let Some(s) = shape_of(&x_p, &w_p, stride, padding) else {
         let options = ConvOptions::new([stride, stride], [padding, padding], [1, 1], 1);
         return <Autodiff<Flex, C> as ModuleOps<Autodiff<Flex, C>>>::conv2d(x, weight, bias, options);
-    }
-    let output = flex_forward(
-        x_p.clone(),
-        w_p.clone(),
-        bias.as_ref().map(|b| b.primitive().clone()),
-        stride,
-        padding,
-    );
-    let state = (x_p, w_p, stride, padding);
+    };
+    let output = forward_by_kernels(&s, &x_p, &w_p, bias.as_ref().map(|b| b.primitive()));
+    let state = (x_p, w_p, s);
     match bias {
         Some(bias) => match GemmConvBackward::<3>
             .prepare::<C>([x.node(), weight.node(), bias.node()])

@@ -147,19 +147,35 @@ fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
     })
 }
 
+/// Runs `f` on each pair of an `out_len` chunk of `out` and the `in_len` chunk of `input` beside it, in
+/// parallel (rayon) or one after the other.
+fn zip_chunks(
+    parallel: bool,
+    (out, out_len): (&mut [f32], usize),
+    (input, in_len): (&[f32], usize),
+    f: impl Fn(&mut [f32], &[f32]) + Send + Sync,
+) {
+    if parallel {
+        out.par_chunks_exact_mut(out_len)
+            .zip(input.par_chunks_exact(in_len))
+            .for_each(|(o, i)| f(o, i));
+    } else {
+        out.chunks_exact_mut(out_len)
+            .zip(input.chunks_exact(in_len))
+            .for_each(|(o, i)| f(o, i));
+    }
+}
+
 /// Unpacks one image `x: [c_in, H, W]` into `col: [c_in · k², H_out · W_out]` (zeros where a tap falls in
 /// the padding); the channels in parallel when the images are not ([`ConvShape::per_image_parallel`]).
 fn im2col(s: &ConvShape, x: &[f32], col: &mut [f32]) {
     let (per_channel, plane) = (s.k * s.k * s.pixels(), s.h * s.w);
-    if s.per_image_parallel() {
-        col.chunks_exact_mut(per_channel)
-            .zip(x.chunks_exact(plane))
-            .for_each(|(rows, plane)| im2col_channel(s, plane, rows));
-    } else {
-        col.par_chunks_exact_mut(per_channel)
-            .zip(x.par_chunks_exact(plane))
-            .for_each(|(rows, plane)| im2col_channel(s, plane, rows));
-    }
+    zip_chunks(
+        !s.per_image_parallel(),
+        (col, per_channel),
+        (x, plane),
+        |rows, plane| im2col_channel(s, plane, rows),
+    );
 }
 
 /// [`im2col`] of one channel: `plane: [H, W]` into its `k²` rows `[k², H_out · W_out]`.
@@ -202,15 +218,12 @@ fn im2col_channel(s: &ConvShape, plane: &[f32], col: &mut [f32]) {
 /// to the input pixel it read (`dx` is overwritten); the channels in parallel when the images are not.
 fn col2im(s: &ConvShape, col: &[f32], dx: &mut [f32]) {
     let (per_channel, plane) = (s.k * s.k * s.pixels(), s.h * s.w);
-    if s.per_image_parallel() {
-        dx.chunks_exact_mut(plane)
-            .zip(col.chunks_exact(per_channel))
-            .for_each(|(plane, rows)| col2im_channel(s, rows, plane));
-    } else {
-        dx.par_chunks_exact_mut(plane)
-            .zip(col.par_chunks_exact(per_channel))
-            .for_each(|(plane, rows)| col2im_channel(s, rows, plane));
-    }
+    zip_chunks(
+        !s.per_image_parallel(),
+        (dx, plane),
+        (col, per_channel),
+        |plane, rows| col2im_channel(s, rows, plane),
+    );
 }
 
 /// [`col2im`] of one channel: its `k²` rows onto `plane: [H, W]` (overwritten).
@@ -269,7 +282,7 @@ pub fn forward(s: &ConvShape, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -
     let (rows, pixels, par) = (s.rows(), s.pixels(), s.gemm_par());
     let w = MatRef::from_row_major_slice(weight, s.c_out, rows);
     let mut y = vec![0.0f32; s.batch * s.output_len()];
-    let image = |(x_n, y_n): (&[f32], &mut [f32])| {
+    let image = |y_n: &mut [f32], x_n: &[f32]| {
         let mut dst = MatMut::from_row_major_slice_mut(y_n, s.c_out, pixels);
         if s.is_pointwise() {
             gemm(
@@ -297,16 +310,12 @@ pub fn forward(s: &ConvShape, x: &[f32], weight: &[f32], bias: Option<&[f32]>) -
             }
         }
     };
-    let (image_len, output_len) = (s.image_len(), s.output_len());
-    if s.per_image_parallel() {
-        x.par_chunks_exact(image_len)
-            .zip(y.par_chunks_exact_mut(output_len))
-            .for_each(image);
-    } else {
-        x.chunks_exact(image_len)
-            .zip(y.chunks_exact_mut(output_len))
-            .for_each(image);
-    }
+    zip_chunks(
+        s.per_image_parallel(),
+        (&mut y, s.output_len()),
+        (x, s.image_len()),
+        image,
+    );
     y
 }
 
@@ -420,13 +429,13 @@ pub fn backward(s: &ConvShape, x: &[f32], weight: &[f32], dy: &[f32], wanted: Wa
     let dw_len = s.c_out * rows;
     let mut dw = wanted.weight.then(|| vec![0.0f32; dw_len]);
     let (image_len, output_len) = (s.image_len(), s.output_len());
+    let mut dx_images: Vec<Option<&mut [f32]>> = match dx.as_mut() {
+        Some(dx) => dx.chunks_exact_mut(image_len).map(Some).collect(),
+        None => (0..s.batch).map(|_| None).collect(),
+    };
     if s.per_image_parallel() {
         // Each image's weight gradient on its own, summed in image order afterwards: the same sum whichever
         // thread ran which image (training repeats bit for bit).
-        let mut dx_images: Vec<Option<&mut [f32]>> = match dx.as_mut() {
-            Some(dx) => dx.chunks_exact_mut(image_len).map(Some).collect(),
-            None => (0..s.batch).map(|_| None).collect(),
-        };
         let partial: Vec<Option<Vec<f32>>> = x
             .par_chunks_exact(image_len)
             .zip(dy.par_chunks_exact(output_len))
@@ -443,13 +452,12 @@ pub fn backward(s: &ConvShape, x: &[f32], weight: &[f32], dy: &[f32], wanted: Wa
             }
         }
     } else {
-        for (n, (x_n, dy_n)) in x
+        for ((x_n, dy_n), dx_n) in x
             .chunks_exact(image_len)
             .zip(dy.chunks_exact(output_len))
-            .enumerate()
+            .zip(dx_images.iter_mut())
         {
-            let dx_n = dx.as_mut().map(|dx| &mut dx[n * image_len..(n + 1) * image_len]);
-            image(x_n, dy_n, dx_n, dw.as_deref_mut());
+            image(x_n, dy_n, dx_n.as_deref_mut(), dw.as_deref_mut());
         }
     }
     ConvGradients {
