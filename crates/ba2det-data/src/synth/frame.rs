@@ -236,6 +236,12 @@ impl SequenceGenerator {
         WorldFromCamera::from_isometry(self.camera0_from_road * self.scene.road_from_camera(frame))
     }
 
+    /// How far `point_in_world` (world = camera 0, y down) lies above the road surface (the flat plane `y = 0` of
+    /// the road frame; kerbs and pavements are not part of it), metres: positive above, negative below.
+    pub fn height_above_road(&self, point_in_world: &nalgebra::Point3<f64>) -> f64 {
+        -(self.camera0_from_road.inverse() * point_in_world).y
+    }
+
     /// Every vehicle of the sequence, by track id.
     pub fn tracks(&self) -> Vec<TrackInfo> {
         self.scene

@@ -78,6 +78,11 @@ pub struct SfmConfig {
     /// the displacement `|x_b − H x_a|` left after removing the rotation-only homography `H = K R K⁻¹` of the
     /// pair's essential matrix, over its inlier tracks. A turn on the spot has flow but no parallax.
     pub init_min_parallax_px: f64,
+    /// Where no pair reaches [`SfmConfig::init_min_parallax_px`] within [`SfmConfig::init_slow_gap_frames`], the
+    /// first pair reaching this much parallax is taken, pixels (0: no such search). In dense traffic the near
+    /// structure is boxed and the tracks outside boxes lie on the far background: 9–15 px of median parallax
+    /// over 200–300 inliers where the ego car travels metres (measured on rendered jams).
+    pub init_fallback_parallax_px: f64,
     /// A candidate initial pair is rejected when its median rotation-compensated parallax exceeds this multiple of
     /// its median flow: removing the rotation of a car's camera takes its turn out of the flow and leaves the
     /// translation's, of the same order; far more means the essential matrix's rotation is wrong (measured on a
@@ -184,6 +189,7 @@ impl Default for SfmConfig {
             essential_min_inliers: 15,
             init_min_flow_px: 10.0,
             init_min_parallax_px: 20.0,
+            init_fallback_parallax_px: 10.0,
             init_max_parallax_ratio: 2.0,
             init_min_inliers: 100,
             init_max_gap_frames: 14,
@@ -253,6 +259,10 @@ impl SfmConfig {
         for (what, v) in [
             ("sfm.essential_min_flow_px (≥ 0)", self.essential_min_flow_px),
             ("sfm.init_min_flow_px (≥ 0)", self.init_min_flow_px),
+            (
+                "sfm.init_fallback_parallax_px (≥ 0)",
+                self.init_fallback_parallax_px,
+            ),
             ("sfm.stationary_max_flow_px (≥ 0)", self.stationary_max_flow_px),
             ("sfm.box_track_max_ratio (≥ 0)", self.box_track_max_ratio),
             ("sfm.window_outlier_factor (≥ 0)", self.window_outlier_factor),
@@ -326,6 +336,10 @@ pub struct GroundFitConfig {
     pub corridor_max_angle_deg: f64,
     /// The road normal points up (−y in the camera frame) within this, degrees; a plane tilted more is no road.
     pub max_tilt_deg: f64,
+    /// A fitted road plane whose normal lies more than this from the normal that the ego-motion implies
+    /// (see [`Self::min_depth_spread_h`]) is not the road the cameras travel on: the motion normal is used instead,
+    /// as for a shallow road patch, degrees (0: never).
+    pub max_motion_angle_deg: f64,
     /// Standard deviation of the road plane's roll (its tilt across the direction of travel) about the
     /// cameras' level, degrees: the world plane is refitted with this prior
     /// ([`crate::ground::refine_plane_with_roll_prior`]). A car-mounted camera sees the road only a few metres
@@ -373,6 +387,7 @@ impl Default for GroundFitConfig {
             corridor_min_inliers: 20,
             corridor_max_angle_deg: 10.0,
             max_tilt_deg: 15.0,
+            max_motion_angle_deg: 3.0,
             roll_sigma_deg: 0.2,
             min_depth_spread_h: 1.0,
             world_min_inliers: 10,

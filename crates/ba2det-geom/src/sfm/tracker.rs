@@ -83,6 +83,16 @@ pub struct KltConfig {
     /// corner detected inside a box: rejects FAST responses on straight edges and sensor noise, which Lucas–Kanade
     /// cannot follow reliably.
     pub box_min_eigenvalue: f32,
+    /// A frame whose 2D boxes leave less than this share of its detection grid's cells free (their centres in no
+    /// box) counts as masked: outside its boxes, corners are detected on the grid of
+    /// [`KltConfig::masked_cell_size`] with [`KltConfig::masked_fast_threshold`] instead. In dense traffic the
+    /// static scene left visible is a few patches of road and background, and the default grid finds too few
+    /// road points in them for the camera-height scale (0: never).
+    pub masked_free_fraction: f64,
+    /// Side of the detection grid cells outside the boxes of a masked frame, pixels.
+    pub masked_cell_size: u32,
+    /// FAST threshold outside the boxes of a masked frame (0–255).
+    pub masked_fast_threshold: f32,
 }
 
 impl Default for KltConfig {
@@ -99,6 +109,9 @@ impl Default for KltConfig {
             box_cell_size: 5,
             box_fast_threshold: 8.0,
             box_min_eigenvalue: 12.0,
+            masked_free_fraction: 0.7,
+            masked_cell_size: 12,
+            masked_fast_threshold: 10.0,
         }
     }
 }
@@ -352,8 +365,14 @@ impl KltTracker {
     }
 
     fn detect(&mut self, image: &GrayImage<'_>, frame: usize, boxes: &[Box2d]) -> Result<(), GeometryError> {
-        let cell = self.config.cell_size.max(4) as usize;
         let (w, h) = (image.width as usize, image.height as usize);
+        let masked = self.is_masked(w, h, boxes);
+        let (cell, threshold) = if masked {
+            (self.config.masked_cell_size, self.config.masked_fast_threshold)
+        } else {
+            (self.config.cell_size, self.config.fast_threshold)
+        };
+        let cell = cell.max(4) as usize;
         let (cols, rows) = (w.div_ceil(cell), h.div_ceil(cell));
         let mut occupied = vec![false; cols * rows];
         for &t in &self.live {
@@ -367,8 +386,7 @@ impl KltTracker {
         let size = ImageSize { width: w, height: h };
         let u8_image = Image::<u8, 1>::new(size, image.data.to_vec()).map_err(kornia_error)?;
         // kornia's FAST threshold is a fraction of the 0–255 range.
-        let detector =
-            FastDetector::new(size, self.config.fast_threshold / 255.0, 9, 1).map_err(kornia_error)?;
+        let detector = FastDetector::new(size, threshold / 255.0, 9, 1).map_err(kornia_error)?;
         let corners = detector.detect_direct_u8(&u8_image, self.config.border as usize);
         let mut best: Vec<Option<([usize; 2], f32)>> = vec![None; cols * rows];
         for ([y, x], response) in corners {
@@ -387,6 +405,26 @@ impl KltTracker {
             self.detect_in_boxes(image, &u8_image, frame, boxes);
         }
         Ok(())
+    }
+
+    /// Whether `boxes` leave less than [`KltConfig::masked_free_fraction`] of the `w × h` frame's detection
+    /// cells free (a cell is masked when its centre lies in a box).
+    fn is_masked(&self, w: usize, h: usize, boxes: &[Box2d]) -> bool {
+        if boxes.is_empty() || self.config.masked_free_fraction <= 0.0 {
+            return false;
+        }
+        let cell = self.config.cell_size.max(4) as usize;
+        let (cols, rows) = (w.div_ceil(cell), h.div_ceil(cell));
+        let free = (0..rows)
+            .flat_map(|r| (0..cols).map(move |c| (c, r)))
+            .filter(|&(c, r)| {
+                let (x, y) = ((c as f64 + 0.5) * cell as f64, (r as f64 + 0.5) * cell as f64);
+                !boxes
+                    .iter()
+                    .any(|b| x >= b.x1 && x <= b.x2 && y >= b.y1 && y <= b.y2)
+            })
+            .count();
+        (free as f64) < self.config.masked_free_fraction * (cols * rows) as f64
     }
 
     fn start_track(&mut self, image: &GrayImage<'_>, frame: usize, x: usize, y: usize) {

@@ -89,8 +89,16 @@ impl Solver<'_> {
                 };
                 let spread = depth_spread(inliers.iter().map(|&i| pts[i].z)) / h0;
                 let is_road = |p: &Plane| -p.normal.y >= g.max_tilt_deg.to_radians().cos();
-                if (spread < g.min_depth_spread_h || !is_road(&plane))
-                    && let Some(normal) = self.travel_normal()
+                let travel = self.travel_normal();
+                // A fitted plane tilted against the road the cameras travel on by more than
+                // `max_motion_angle_deg` fits something else (the bottoms of cars, a kerb, a pavement).
+                let off_motion = travel.is_some_and(|n| {
+                    let angle = n.dot(&plane.normal).clamp(-1.0, 1.0).acos().to_degrees();
+                    tracing::debug!("ground: fitted normal {angle:.2}° from the motion normal");
+                    g.max_motion_angle_deg > 0.0 && angle > g.max_motion_angle_deg
+                });
+                if (spread < g.min_depth_spread_h || !is_road(&plane) || off_motion)
+                    && let Some(normal) = travel
                     && let Some((h, within)) =
                         height_along(&pts, &first.inliers, &normal, g.corridor_inlier_h * h0)
                 {

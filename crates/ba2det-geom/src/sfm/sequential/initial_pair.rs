@@ -41,22 +41,43 @@ impl Solver<'_> {
     /// Picks the first pair of frames with enough rotation-compensated parallax, estimates its relative pose,
     /// triangulates: within [`crate::sfm::SfmConfig::init_max_gap_frames`], else within
     /// [`crate::sfm::SfmConfig::init_slow_gap_frames`].
+    ///
+    /// Where neither search finds a pair, the pairs within the larger gap are searched once more with
+    /// [`crate::sfm::SfmConfig::init_fallback_parallax_px`] for the parallax (dense traffic: the near structure
+    /// is boxed, the tracks left outside boxes are on the far background).
     pub(super) fn initialise(&mut self) -> Option<(usize, usize)> {
         let (gap, slow_gap) = (self.config.init_max_gap_frames, self.config.init_slow_gap_frames);
-        self.initialise_within(1, gap).or_else(|| {
-            if slow_gap > gap {
-                tracing::debug!("no initial pair within {gap} frames; searching within {slow_gap}");
-                // The pairs up to `gap` apart failed already (deterministically: seeded RANSAC, failed
-                // initialisations undone).
-                self.initialise_within(gap + 1, slow_gap)
-            } else {
-                None
-            }
-        })
+        let parallax = self.config.init_min_parallax_px;
+        let fallback = self.config.init_fallback_parallax_px;
+        self.initialise_within(1, gap, parallax)
+            .or_else(|| {
+                if slow_gap > gap {
+                    tracing::debug!("no initial pair within {gap} frames; searching within {slow_gap}");
+                    // The pairs up to `gap` apart failed already (deterministically: seeded RANSAC, failed
+                    // initialisations undone).
+                    self.initialise_within(gap + 1, slow_gap, parallax)
+                } else {
+                    None
+                }
+            })
+            .or_else(|| {
+                (fallback > 0.0 && fallback < parallax).then(|| {
+                    tracing::debug!(
+                        "no initial pair with {parallax:.1} px of parallax; searching with {fallback:.1} px"
+                    );
+                    self.initialise_within(1, gap.max(slow_gap), fallback)
+                })?
+            })
     }
 
-    /// [`Self::initialise`] over the pairs `min_gap..=max_gap` frames apart.
-    fn initialise_within(&mut self, min_gap: usize, max_gap: usize) -> Option<(usize, usize)> {
+    /// [`Self::initialise`] over the pairs `min_gap..=max_gap` frames apart, with at least `min_parallax_px` of
+    /// median rotation-compensated parallax.
+    fn initialise_within(
+        &mut self,
+        min_gap: usize,
+        max_gap: usize,
+        min_parallax_px: f64,
+    ) -> Option<(usize, usize)> {
         let n = self.poses.len();
         for a in 0..n.saturating_sub(1) {
             for b in a + min_gap..n.min(a + max_gap + 1) {
@@ -91,7 +112,7 @@ impl Solver<'_> {
                     model.inliers,
                     common.len()
                 );
-                if model.parallax_px < self.config.init_min_parallax_px
+                if model.parallax_px < min_parallax_px
                     || model.parallax_px > self.config.init_max_parallax_ratio * flow[flow.len() / 2]
                 {
                     continue;
