@@ -68,6 +68,13 @@ pub struct ContactConfig {
     pub min_moving_travel_m: f64,
     /// The heading (not only the yaw modulo π) is taken from the motion once the track travelled this far, metres.
     pub min_heading_travel_m: f64,
+    /// A track whose ground contacts (where the bottom edges of its unoccluded boxes meet the road, world frame)
+    /// drift by more than this fraction of their distance from the camera gets no static box: the largest
+    /// distance between the medians of any two runs of five consecutive contacts. A car queued ahead moves with the ego car:
+    /// its boxes hardly change while the camera travels metres, which a static box far ahead can still match in
+    /// most frames (measured on a rendered jam: 95 wrong static labels of one car 7 m ahead). A contact's noise
+    /// grows with the distance squared; the fraction leaves room for it up to 50 m. 0 switches the test off.
+    pub static_max_contact_drift: f64,
     /// Trajectories faster than this anywhere are dropped, m/s.
     pub max_speed_mps: f64,
     /// Objects whose initial ground contact is farther than this are not fitted, metres.
@@ -108,6 +115,7 @@ impl Default for ContactConfig {
             along_road_tolerance: 0.06,
             min_moving_travel_m: 1.0,
             min_heading_travel_m: 2.0,
+            static_max_contact_drift: 0.3,
             max_speed_mps: 40.0,
             max_distance_m: 80.0,
             max_iterations: 30,
@@ -123,7 +131,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 22] = [
+        let checks: [(&'static str, f64, bool); 23] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -219,6 +227,11 @@ impl ContactConfig {
                 "contact min_heading_travel_m (≥ 0)",
                 self.min_heading_travel_m,
                 self.min_heading_travel_m >= 0.0,
+            ),
+            (
+                "contact static_max_contact_drift (≥ 0)",
+                self.static_max_contact_drift,
+                self.static_max_contact_drift >= 0.0,
             ),
             (
                 "contact max_speed_mps (> 0)",

@@ -166,6 +166,8 @@ pub fn fit_track(
     // occluded ones, and then on hidden bottoms (they bound the distance from above).
     let mut guesses = guess_all(false, false);
     let ground_contacts = guesses.iter().flatten().count();
+    // Only these are where the object meets the road: the fallbacks below bound it.
+    let clear_guesses = guesses.clone();
     if ground_contacts < config.min_boxes.max(1) {
         guesses = guess_all(true, false);
     }
@@ -308,7 +310,10 @@ pub fn fit_track(
             static_agreement = Some(a);
         }
     }
-    if static_agreement.is_some_and(|a| a >= config.static_min_agreement) {
+    let drifting = config.static_max_contact_drift > 0.0
+        && contact_drift(reconstruction, &observations, &clear_guesses)
+            .is_some_and(|(drift, distance)| drift > config.static_max_contact_drift * distance);
+    if !drifting && static_agreement.is_some_and(|a| a >= config.static_min_agreement) {
         return Ok(ContactFit {
             motion: ContactMotion::Static,
             boxes_in_world: static_boxes,
@@ -409,6 +414,48 @@ pub fn fit_track(
         }),
     }
 }
+
+/// How far a track's ground contacts moved, and how far they lie from the camera: the largest distance between
+/// the medians (world `x`, `z`) of any two runs of [`DRIFT_WINDOW`] consecutive `guesses`, and the median
+/// distance of all of them from the camera that saw them. `None` with fewer than [`DRIFT_WINDOW`] contacts.
+fn contact_drift(
+    reconstruction: &Reconstruction,
+    observations: &[ContactObservation],
+    guesses: &[Option<Point2<f64>>],
+) -> Option<(f64, f64)> {
+    let seen: Vec<(Point2<f64>, f64)> = observations
+        .iter()
+        .zip(guesses)
+        .filter_map(|(o, g)| {
+            let g = (*g)?;
+            let c = reconstruction
+                .camera_from_world(o.frame)?
+                .inverse()
+                .transform_point(&Point3::origin());
+            Some((g, (g - Point2::new(c.x, c.z)).norm()))
+        })
+        .collect();
+    if seen.len() < DRIFT_WINDOW {
+        return None;
+    }
+    let medians: Vec<Point2<f64>> = seen
+        .windows(DRIFT_WINDOW)
+        .map(|w| {
+            Point2::new(
+                median(w.iter().map(|(g, _)| g.x)),
+                median(w.iter().map(|(g, _)| g.y)),
+            )
+        })
+        .collect();
+    let drift = medians
+        .iter()
+        .flat_map(|a| medians.iter().map(move |b| (a - b).norm()))
+        .fold(0.0, f64::max);
+    Some((drift, median(seen.iter().map(|(_, d)| *d))))
+}
+
+/// Consecutive ground contacts whose median is one position of [`contact_drift`] (a few boxes' noise averaged).
+const DRIFT_WINDOW: usize = 5;
 
 /// The yaw of the camera's direction of travel over the track's frames (first to last camera centre), when it
 /// moved at least 1 m.

@@ -317,3 +317,68 @@ fn the_edges_a_nearer_box_covers_are_the_hidden_ones() {
     let apart = crate::Box2d::new(400.0, 110.0, 460.0, 190.0);
     assert_eq!(hidden_edges(&far, [&apart], 2.0), [false; 4]);
 }
+
+/// A car queued ahead moves with the ego car in stop-and-go traffic: its 2D boxes hardly change while the camera
+/// travels metres, and most frames (the stop) see both standing. Its ground contacts drift with the camera, so it
+/// gets no static box ([`ContactConfig::static_max_contact_drift`]); a parked car beside it keeps its static box.
+#[test]
+fn a_car_queued_ahead_that_moves_with_the_camera_gets_no_static_box() {
+    // 0.2 m per frame for 20 frames, standing for 40, 0.2 m per frame for 20 again: 8 m in all.
+    let travel = |f: usize| 0.2 * (f.min(20) + f.saturating_sub(60).min(20)) as f64;
+    let mut r = drive(80, 0.0);
+    for (f, frame) in r.frames.iter_mut().enumerate() {
+        let world_from_camera = Isometry3::translation(0.0, 0.0, travel(f));
+        frame.camera_from_world = Some(CameraFromWorld::from_isometry(world_from_camera.inverse()));
+    }
+    let dims = Dimensions::new(1.5, 1.7, 4.0);
+    let ahead: Vec<(usize, Box3d)> = (0..80)
+        .map(|f| {
+            (
+                f,
+                on_road(
+                    0.0,
+                    travel(f) + 9.0 + 0.02 * f as f64,
+                    dims,
+                    std::f64::consts::FRAC_PI_2,
+                ),
+            )
+        })
+        .collect();
+    let parked: Vec<(usize, Box3d)> = (0..80)
+        .map(|f| (f, on_road(4.0, 24.0, dims, std::f64::consts::FRAC_PI_2)))
+        .collect();
+    let fit = |boxes: &[(usize, Box3d)], config: &ContactConfig| {
+        fit_track(
+            &r,
+            &observations(&r, boxes),
+            &[],
+            &car_prior(),
+            &AgreementConfig::default(),
+            config,
+        )
+    };
+    let default = ContactConfig::default();
+    let ungated = ContactConfig {
+        static_max_contact_drift: 0.0,
+        ..ContactConfig::default()
+    };
+    let queued = fit(&ahead, &default);
+    assert!(
+        !queued.as_ref().is_ok_and(|f| f.motion == ContactMotion::Static),
+        "the queued car got a static box: {queued:?}"
+    );
+    if let Ok(f) = &queued {
+        for (frame, b) in &f.boxes_in_world {
+            let truth = ahead[*frame].1;
+            assert!(bev_iou(b, &truth) > 0.5, "frame {frame}: {b:?} vs {truth:?}");
+        }
+    }
+    let parked_fit = fit(&parked, &default).unwrap();
+    assert_eq!(parked_fit.motion, ContactMotion::Static);
+    assert!(bev_iou(&parked_fit.boxes_in_world[0].1, &parked[0].1) > 0.7);
+    // Without the test the static model explains the queued car's boxes well enough (the stop dominates): one
+    // box far ahead at the prior's length bound, wrong where the car really is at the end.
+    let static_fit = fit(&ahead, &ungated).unwrap();
+    assert_eq!(static_fit.motion, ContactMotion::Static);
+    assert!(bev_iou(&static_fit.boxes_in_world[0].1, &ahead[79].1) < 0.5);
+}
