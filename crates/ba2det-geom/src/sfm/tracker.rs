@@ -84,14 +84,16 @@ pub struct KltConfig {
     /// cannot follow reliably.
     pub box_min_eigenvalue: f32,
     /// A frame whose 2D boxes leave less than this share of its detection grid's cells free (their centres in no
-    /// box) counts as masked: outside its boxes, corners are detected on the grid of
-    /// [`KltConfig::masked_cell_size`] with [`KltConfig::masked_fast_threshold`] instead. In dense traffic the
-    /// static scene left visible is a few patches of road and background, and the default grid finds too few
-    /// road points in them for the camera-height scale (0: never).
+    /// box) counts as masked: its corners are detected on the grid of [`KltConfig::masked_cell_size`] with
+    /// [`KltConfig::masked_fast_threshold`] instead (the whole frame; the box grid adds its corners inside the
+    /// boxes as in any frame). In dense traffic the static scene left visible is a few patches of road and
+    /// background, and the default grid finds too few road points in them for the camera-height scale (0: never).
+    /// Keeping the finer grid out of the boxes measured worse for the reconstruction (README, "How the defaults
+    /// were chosen").
     pub masked_free_fraction: f64,
-    /// Side of the detection grid cells outside the boxes of a masked frame, pixels.
+    /// Side of the detection grid cells of a masked frame, pixels.
     pub masked_cell_size: u32,
-    /// FAST threshold outside the boxes of a masked frame (0–255).
+    /// FAST threshold of a masked frame (0–255).
     pub masked_fast_threshold: f32,
 }
 

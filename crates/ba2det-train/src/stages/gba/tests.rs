@@ -179,13 +179,16 @@ fn the_stage_writes_both_label_sets_falls_back_without_complete_objects_and_resu
     let data = dir.path().join("data");
     tiny_dataset(&data, 2);
     let run = dir.path().join("run");
-    let config = Ba2detConfig {
+    let mut config = Ba2detConfig {
         gba: GbaConfig {
             min_complete_objects: 1000,
             ..GbaConfig::default()
         },
         ..Ba2detConfig::default()
     };
+    // The fallback of G_θ alone: ground-contact candidates (their own source, on by default) add lines of their
+    // own once the tiny video reconstructs with a road plane.
+    config.pseudo.contact.enabled = false;
     let options = StageOptions::default();
     let summary = run_gba(&run, &data, &config, &Device::default(), &options).unwrap();
     println!("{summary}");
