@@ -69,10 +69,10 @@ pub struct ContactConfig {
     /// The heading (not only the yaw modulo π) is taken from the motion once the track travelled this far, metres.
     pub min_heading_travel_m: f64,
     /// A track whose ground contacts (where the bottom edges of its unoccluded boxes meet the road, world frame)
-    /// drift by more than this fraction of their distance from the camera gets no static box: the largest
-    /// distance between the medians of any two runs of five consecutive contacts. A car queued ahead moves with the ego car:
-    /// its boxes hardly change while the camera travels metres, which a static box far ahead can still match in
-    /// most frames (measured on a rendered jam: 95 wrong static labels of one car 7 m ahead). A contact's noise
+    /// drift by more than this fraction of their distance from the camera gets no static box: the largest distance
+    /// between the medians of any two runs of five consecutive contacts. A car queued ahead moves with the ego
+    /// car: its boxes hardly change while the camera travels metres, which a static box far ahead can still match
+    /// in most frames, those of the stop above all (README, "How the defaults were chosen"). A contact's noise
     /// grows with the distance squared; the fraction leaves room for it up to 50 m. 0 switches the test off.
     pub static_max_contact_drift: f64,
     /// Trajectories faster than this anywhere are dropped, m/s.
