@@ -1,8 +1,10 @@
-//! What the road candidates of a reconstruction of a rendered sequence really are: for every static point seen
-//! outside the 2D boxes in the road window of the camera-height fit (`[sfm.ground_fit]`), the rendering's object-id
-//! buffer says whether its pixels show a vehicle, and the rendered scene's road says how high above the road the
-//! point's true surface is. Prints per class how many candidates there are and the spread of their heights over the
-//! true road after the similarity alignment that the trajectory evaluation uses.
+//! What the road candidates of a reconstruction of a rendered sequence really are: for every point not flagged
+//! dynamic that is seen outside the 2D boxes in the road window of the camera-height fit (`[sfm.ground_fit]`), the
+//! rendering's object-id buffer says whether those pixels show a vehicle, and the rendered scene's road says how
+//! high above the road the point lies. Points are split by that, by whether their track ever lies in a box (box
+//! tracks are no road candidates today) and by height band; each class prints its count and heights. Both worlds
+//! are the camera frame of frame 0; the reconstruction is scaled by the scale of the similarity that aligns its
+//! camera centres with the true ones.
 //!
 //! ```text
 //! target/release/ba2det-cli synth --scene traffic-jam --seed 513 --sequences 1 --frames 100 --out DATA
@@ -56,10 +58,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let est_only: Vec<nalgebra::Point3<f64>> = est.iter().map(|(_, p)| *p).collect();
     let sim = ba2det_geom::align::umeyama(&est_only, &truth, true)?;
     println!(
-        "alignment scale {:.4}; camera 0 {:+.3} m above the road, camera 0 at {:?}",
+        "alignment scale {:.4} (camera 0 {:.3} m above the road)",
         sim.scale,
-        generator.height_above_road(&nalgebra::Point3::origin()),
-        generator.world_from_camera(0).translation()
+        generator.height_above_road(&nalgebra::Point3::origin())
     );
     let frames: Vec<_> = (0..generator.frames())
         .map(|f| generator.render_frame(f))
@@ -90,14 +91,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // Both worlds are the camera frame of frame 0 (a camera path close to a line leaves the rotation of a
         // fitted similarity free about it): only the scale is applied.
         let world = nalgebra::Point3::from(p.position_in_world.coords * sim.scale);
-        if std::env::var_os("DBG").is_some() {
-            eprintln!(
-                "{:?} -> {:?} h {:.3}",
-                p.position_in_world,
-                world,
-                generator.height_above_road(&world)
-            );
-        }
         let class = match (2 * vehicle > roi.len(), box_track) {
             (true, false) => "vehicle, outside boxes",
             (true, true) => "vehicle, box track",
@@ -121,7 +114,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut s = hs.clone();
         s.sort_by(f64::total_cmp);
         println!(
-            "{class:28} {:5} points, height median {:+.3} m (min {:+.3}, max {:+.3})",
+            "{class:34} {:5} points, height median {:+.3} m (min {:+.3}, max {:+.3})",
             s.len(),
             s[s.len() / 2],
             s[0],
