@@ -166,8 +166,8 @@ pub fn fit_track(
     // occluded ones, and then on hidden bottoms (they bound the distance from above).
     let mut guesses = guess_all(false, false);
     let ground_contacts = guesses.iter().flatten().count();
-    // Only these are where the object meets the road: the fallbacks below bound it.
-    let clear_guesses = guesses.clone();
+    // Measured on these only: they are where the object meets the road, the fallbacks below bound it.
+    let drift = contact_drift(reconstruction, &observations, &guesses);
     if ground_contacts < config.min_boxes.max(1) {
         guesses = guess_all(true, false);
     }
@@ -311,8 +311,7 @@ pub fn fit_track(
         }
     }
     let drifting = config.static_max_contact_drift > 0.0
-        && contact_drift(reconstruction, &observations, &clear_guesses)
-            .is_some_and(|(drift, distance)| drift > config.static_max_contact_drift * distance);
+        && drift.is_some_and(|(drift, distance)| drift > config.static_max_contact_drift * distance);
     if !drifting && static_agreement.is_some_and(|a| a >= config.static_min_agreement) {
         return Ok(ContactFit {
             motion: ContactMotion::Static,

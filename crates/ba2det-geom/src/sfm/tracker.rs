@@ -420,10 +420,8 @@ impl KltTracker {
         let free = (0..rows)
             .flat_map(|r| (0..cols).map(move |c| (c, r)))
             .filter(|&(c, r)| {
-                let (x, y) = ((c as f64 + 0.5) * cell as f64, (r as f64 + 0.5) * cell as f64);
-                !boxes
-                    .iter()
-                    .any(|b| x >= b.x1 && x <= b.x2 && y >= b.y1 && y <= b.y2)
+                let centre = Point2::new((c as f64 + 0.5) * cell as f64, (r as f64 + 0.5) * cell as f64);
+                !boxes.iter().any(|b| b.contains(&centre))
             })
             .count();
         (free as f64) < self.config.masked_free_fraction * (cols * rows) as f64

@@ -83,7 +83,7 @@ pub fn box_index_of(boxes: &[Box2d], pixel: &Point2<f64>) -> Option<usize> {
     boxes
         .iter()
         .enumerate()
-        .filter(|(_, b)| pixel.x >= b.x1 && pixel.x <= b.x2 && pixel.y >= b.y1 && pixel.y <= b.y2)
+        .filter(|(_, b)| b.contains(pixel))
         .max_by(|a, b| a.1.y2.total_cmp(&b.1.y2))
         .map(|(i, _)| i)
 }

@@ -130,14 +130,15 @@ impl Solver<'_> {
                 refined = second;
             }
         }
-        let box_matches = which
-            .iter()
-            .filter(|(j, _)| self.tracks[self.points[*j].track].in_box)
-            .count();
+        // The arguments are evaluated only when the line is logged.
         tracing::debug!(
-            "frame {f}: {} of {} matches inliers ({box_matches} of admitted box tracks)",
+            "frame {f}: {} of {} matches inliers ({} of admitted box tracks)",
             refined.inlier_count,
-            corr.len()
+            corr.len(),
+            which
+                .iter()
+                .filter(|(j, _)| self.tracks[self.points[*j].track].in_box)
+                .count()
         );
         if refined.inlier_count < cfg.min_registration_inliers {
             return Err(lost(refined.inlier_count));
