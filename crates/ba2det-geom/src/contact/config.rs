@@ -26,6 +26,8 @@ pub struct ContactConfig {
     pub min_points_for_occluded: usize,
     /// Standard deviation of a cluster point's distance outside the static box's footprint, metres.
     pub point_sigma_m: f64,
+    /// How a point's distance outside the footprint costs ([`PointLoss`]).
+    pub point_loss: PointLoss,
     /// 2D boxes lower than this are not used, pixels.
     pub min_box_height_px: f64,
     /// Edge errors up to this many pixels cost quadratically, larger ones linearly (Huber), pixels.
@@ -75,12 +77,30 @@ pub struct ContactConfig {
     /// in most frames, those of the stop above all (README, "How the defaults were chosen"). A contact's noise
     /// grows with the distance squared; the fraction leaves room for it up to 50 m. 0 switches the test off.
     pub static_max_contact_drift: f64,
+    /// Whether a box (static or moving) that needs both the largest plausible width and the largest plausible
+    /// length of its class ([`crate::boxfit::ClassPrior::max`], within 1 %), or both the smallest, is rejected.
+    /// Such a box is not held by one object of the class: its 2D boxes are slivers between occluders or
+    /// truncated at the border and its points reach into a neighbour, or it is a car queued ahead that moves
+    /// with the ego car while the camera stands (README, "How the defaults were chosen").
+    pub reject_at_footprint_bound: bool,
     /// Trajectories faster than this anywhere are dropped, m/s.
     pub max_speed_mps: f64,
     /// Objects whose initial ground contact is farther than this are not fitted, metres.
     pub max_distance_m: f64,
     /// Levenberg–Marquardt iterations per start.
     pub max_iterations: usize,
+}
+
+/// The robust loss of a cluster point outside the static box's footprint, on its distance `r` in units of
+/// [`ContactConfig::point_sigma_m`], with the scale `c` = [`ContactConfig::edge_huber_px`] (2: 0.3 m).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PointLoss {
+    /// Quadratic up to `c`, then linear: every stray point keeps pulling the box towards it.
+    Huber,
+    /// `c²/2 · ln(1 + (r/c)²)`: a point far outside (a neighbour's, the road's behind a parked car) stops
+    /// pulling. Urban 931 / 932 precision 0.847 → 0.876 (README, "How the defaults were chosen").
+    Cauchy,
 }
 
 impl Default for ContactConfig {
@@ -98,6 +118,7 @@ impl Default for ContactConfig {
             min_clear_boxes: 3,
             min_points_for_occluded: 20,
             point_sigma_m: 0.15,
+            point_loss: PointLoss::Cauchy,
             min_box_height_px: 8.0,
             edge_huber_px: 2.0,
             border_margin_px: 3.0,
@@ -116,6 +137,7 @@ impl Default for ContactConfig {
             min_moving_travel_m: 1.0,
             min_heading_travel_m: 2.0,
             static_max_contact_drift: 0.3,
+            reject_at_footprint_bound: true,
             max_speed_mps: 40.0,
             max_distance_m: 80.0,
             max_iterations: 30,

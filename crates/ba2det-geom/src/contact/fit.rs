@@ -110,6 +110,9 @@ pub enum ContactRejection {
     },
     /// The moving model needs an implausible speed or leaves the road.
     Implausible,
+    /// The box that agrees needs its class's largest (or smallest) width and length at once
+    /// ([`ContactConfig::reject_at_footprint_bound`]).
+    AtFootprintBound,
 }
 
 /// Fits the static model to a track's 2D boxes and, when no static box explains them, the moving model (see
@@ -228,6 +231,7 @@ pub fn fit_track(
                         border[2] || o.occluded || o.hidden_edges[2],
                         border[3] || o.hidden_edges[3],
                     ],
+                    truncated: border.contains(&true),
                 }
             })
             .collect(),
@@ -252,6 +256,7 @@ pub fn fit_track(
         road_yaw_sigma: 1.0,
         points: Vec::new(),
         point_sigma: 1.0,
+        point_loss: config.point_loss,
     };
     let size_start = log(prior.mean);
 
@@ -312,7 +317,10 @@ pub fn fit_track(
     }
     let drifting = config.static_max_contact_drift > 0.0
         && drift.is_some_and(|(drift, distance)| drift > config.static_max_contact_drift * distance);
-    if !drifting && static_agreement.is_some_and(|a| a >= config.static_min_agreement) {
+    let oversized = |b: &Box3d| config.reject_at_footprint_bound && at_footprint_bound(b, prior);
+    let static_oversized = static_boxes.first().is_some_and(|(_, b)| oversized(b));
+    let static_agrees = static_agreement.is_some_and(|a| a >= config.static_min_agreement);
+    if !drifting && !static_oversized && static_agrees {
         return Ok(ContactFit {
             motion: ContactMotion::Static,
             boxes_in_world: static_boxes,
@@ -323,11 +331,19 @@ pub fn fit_track(
             ground_contacts,
         });
     }
+    // Why no candidate: the static box agreed but is too large, or neither model agrees.
+    let rejection = |moving_agreement: Option<f64>| {
+        if !drifting && static_oversized && static_agrees {
+            ContactRejection::AtFootprintBound
+        } else {
+            ContactRejection::Disagrees {
+                static_agreement,
+                moving_agreement,
+            }
+        }
+    };
     if !config.moving || observations.len() < 3 {
-        return Err(ContactRejection::Disagrees {
-            static_agreement,
-            moving_agreement: None,
-        });
+        return Err(rejection(None));
     }
 
     // The moving model: one state per frame, started on the smoothed ground contacts.
@@ -392,12 +408,13 @@ pub fn fit_track(
     let moving_agreement = per_frame_agreement(reconstruction, &problem, &boxes, agreement);
     if travel_m < config.min_moving_travel_m {
         // A trajectory that goes nowhere is a static object the static model could not explain.
-        return Err(ContactRejection::Disagrees {
-            static_agreement,
-            moving_agreement: None,
-        });
+        return Err(rejection(None));
     }
+    let moving_oversized = boxes.first().is_some_and(|(_, b)| oversized(b));
     match moving_agreement {
+        Some(a) if a >= config.moving_min_agreement && moving_oversized => {
+            Err(ContactRejection::AtFootprintBound)
+        }
         Some(a) if a >= config.moving_min_agreement => Ok(ContactFit {
             motion: ContactMotion::Moving,
             boxes_in_world: boxes,
@@ -407,11 +424,20 @@ pub fn fit_track(
             travel_m,
             ground_contacts,
         }),
-        _ => Err(ContactRejection::Disagrees {
-            static_agreement,
-            moving_agreement,
-        }),
+        _ => Err(rejection(moving_agreement)),
     }
+}
+
+/// Whether `b` is as wide and as long as the largest plausible object of its class, or as narrow and as short as
+/// the smallest (within 1 %).
+fn at_footprint_bound(b: &Box3d, prior: &ClassPrior) -> bool {
+    const WITHIN: f64 = 0.01;
+    let d = b.dimensions;
+    let largest =
+        d.width >= (1.0 - WITHIN) * prior.max.width && d.length >= (1.0 - WITHIN) * prior.max.length;
+    let smallest =
+        d.width <= (1.0 + WITHIN) * prior.min.width && d.length <= (1.0 + WITHIN) * prior.min.length;
+    largest || smallest
 }
 
 /// How far a track's ground contacts moved, and how far they lie from the camera: the largest distance between

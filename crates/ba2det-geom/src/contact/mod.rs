@@ -33,7 +33,7 @@ pub mod config;
 pub mod fit;
 mod problem;
 
-pub use config::ContactConfig;
+pub use config::{ContactConfig, PointLoss};
 pub use fit::{ContactFit, ContactMotion, ContactObservation, ContactRejection, fit_track, hidden_edges};
 
 #[cfg(test)]

@@ -9,13 +9,14 @@
 //!   acceleration, each divided by its standard deviation;
 //! - the size prior in log space;
 //! - static model, optionally: `sin(yaw − road yaw)`, a weak pull towards the direction of the road, and each
-//!   cluster point's distance outside the box's footprint (Huber-weighted like the edges).
+//!   cluster point's distance outside the box's footprint (Cauchy-weighted by default, [`PointLoss`]).
 //!
 //! Jacobians are central differences per block (a block touches at most three states and the size), the normal
 //! equations are dense (`3S + 3` unknowns: at most a few hundred) and solved by Cholesky.
 
 use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
 
+use super::PointLoss;
 use crate::{Box2d, Box3d, Dimensions, PinholeCamera, Plane};
 
 /// One 2D box of the track, with the pose of its frame.
@@ -31,6 +32,8 @@ pub(super) struct Observation {
     pub bbox: Box2d,
     /// Per edge `[x1, y1, x2, y2]`: whether the edge only bounds the projection (truncated or occluded).
     pub bound_only: [bool; 4],
+    /// Whether the box reaches the image border: the object is seen close and its silhouette is shrunk in 3D.
+    pub truncated: bool,
 }
 
 /// Motion prior of the moving model (standard deviations).
@@ -69,6 +72,8 @@ pub(super) struct Problem<'a> {
     pub points: Vec<(f64, f64)>,
     /// Standard deviation of a point's distance outside the footprint, metres.
     pub point_sigma: f64,
+    /// The robust loss of the point residuals (scale [`Self::huber`]).
+    pub point_loss: PointLoss,
 }
 
 /// A residual block: which unknowns it reads.
@@ -107,9 +112,26 @@ impl Problem<'_> {
         Box3d::new(Point3::new(x, y, z), dims, yaw)
     }
 
-    /// The projected box (scaled by the silhouette ratio) of `b` in the frame of `o`; `None` when a corner is
-    /// behind or too near the camera.
+    /// The projected box (shrunk by the silhouette ratio) of `b` in the frame of `o`; `None` when a corner is
+    /// behind or too near the camera. The projection is scaled about its centre; for a box truncated at the
+    /// image border the box is shrunk in 3D instead, about its own centre (width and length by the first ratio,
+    /// height by the second), before it is projected. The ratio was measured on whole cars; a car that leaves
+    /// the image is seen close and deep, and its body's rounding costs a few pixels at its far end, not a share of
+    /// a projection many times the image's width.
     pub fn projection(&self, o: &Observation, b: &Box3d) -> Option<Box2d> {
+        let [sw, sh] = self.silhouette;
+        let shrunk;
+        let b = if o.truncated {
+            let d = b.dimensions;
+            shrunk = Box3d::new(
+                b.bottom_center - Vector3::new(0.0, 0.5 * (1.0 - sh) * d.height, 0.0),
+                Dimensions::new(sh * d.height, sw * d.width, sw * d.length),
+                b.yaw,
+            );
+            &shrunk
+        } else {
+            b
+        };
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
         for c in b.outline_points(self.outline[0], self.outline[1]) {
@@ -121,11 +143,11 @@ impl Problem<'_> {
             lo = [lo[0].min(u), lo[1].min(w)];
             hi = [hi[0].max(u), hi[1].max(w)];
         }
+        if o.truncated {
+            return Some(Box2d::new(lo[0], lo[1], hi[0], hi[1]));
+        }
         let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
-        let (hw, hh) = (
-            0.5 * self.silhouette[0] * (hi[0] - lo[0]),
-            0.5 * self.silhouette[1] * (hi[1] - lo[1]),
-        );
+        let (hw, hh) = (0.5 * sw * (hi[0] - lo[0]), 0.5 * sh * (hi[1] - lo[1]));
         Some(Box2d::new(cx - hw, cy - hh, cx + hw, cy + hh))
     }
 
@@ -249,12 +271,13 @@ impl Problem<'_> {
     /// Robust weight of one residual of `block`.
     fn weight(&self, block: Block, r: f64) -> f64 {
         match block {
+            Block::Points if self.point_loss == PointLoss::Cauchy => 1.0 / (1.0 + (r / self.huber).powi(2)),
             Block::Edges(_) | Block::Points if r.abs() > self.huber => self.huber / r.abs(),
             _ => 1.0,
         }
     }
 
-    /// The robust cost: Huber on the edges, squares elsewhere (halved).
+    /// The robust cost: Huber on the edges, the point loss on the points, squares elsewhere (halved).
     pub fn cost(&self, v: &[f64]) -> f64 {
         self.blocks()
             .into_iter()
@@ -262,6 +285,9 @@ impl Problem<'_> {
                 self.residuals(b, v)
                     .into_iter()
                     .map(|r| match b {
+                        Block::Points if self.point_loss == PointLoss::Cauchy => {
+                            0.5 * self.huber * self.huber * (r / self.huber).powi(2).ln_1p()
+                        }
                         Block::Edges(_) | Block::Points if r.abs() > self.huber => {
                             self.huber * (r.abs() - 0.5 * self.huber)
                         }

@@ -116,9 +116,12 @@ fn a_box_across_the_road_is_turned_along_it_only_within_the_agreement_tolerance(
     let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
     let obs = observations(&r, &boxes);
     let fit_with = |along_road_tolerance: f64| {
+        // Turned along the road, the box needs a car's largest width and length to cover the boxes of a car
+        // across it, which the footprint gate rejects; off here, to show the refit itself.
         let config = ContactConfig {
             road_yaw_sigma: 0.0,
             along_road_tolerance,
+            reject_at_footprint_bound: false,
             ..ContactConfig::default()
         };
         fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config).unwrap()
@@ -381,4 +384,136 @@ fn a_car_queued_ahead_that_moves_with_the_camera_gets_no_static_box() {
     let static_fit = fit(&ahead, &ungated).unwrap();
     assert_eq!(static_fit.motion, ContactMotion::Static);
     assert!(bev_iou(&static_fit.boxes_in_world[0].1, &ahead[79].1) < 0.5);
+}
+
+/// A parked car's cluster with a patch of a neighbour's points beside and behind it: with the Huber point loss
+/// every stray point pulls, the box grows to the largest plausible width and length of a car and the footprint
+/// gate rejects it; the Cauchy loss (the default) lets the far points go and keeps the car's own box.
+#[test]
+fn a_neighbours_points_drag_a_huber_box_to_the_size_bounds_and_the_gate_rejects_it() {
+    let r = drive(30, 1.0);
+    let dims = Dimensions::new(1.45, 1.65, 4.2);
+    let truth = on_road(3.5, 22.0, dims, std::f64::consts::FRAC_PI_2);
+    let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
+    let obs = observations(&r, &boxes);
+    // The car's own points on its footprint (yaw π/2: its length along z), then 30 of the neighbour's, 1.5 m
+    // beyond its far side and 1.5 m beyond its far end.
+    let mut points: Vec<Point3<f64>> = (0..60)
+        .map(|i| {
+            let (a, c) = ((i % 10) as f64 / 9.0 - 0.5, (i / 10) as f64 / 5.0 - 0.5);
+            Point3::new(3.5 + 1.5 * c, 1.0, 22.0 + 4.0 * a)
+        })
+        .collect();
+    points.extend((0..30).map(|i| {
+        let t = (i % 10) as f64 / 9.0;
+        if i < 15 {
+            Point3::new(3.5 + 0.825 + 1.5, 1.0, 20.0 + 4.0 * t)
+        } else {
+            Point3::new(3.0 + 1.5 * t, 1.0, 22.0 + 2.1 + 1.5)
+        }
+    }));
+    let fit = |config: &ContactConfig| {
+        fit_track(
+            &r,
+            &obs,
+            &points,
+            &car_prior(),
+            &AgreementConfig::default(),
+            config,
+        )
+    };
+    let huber = ContactConfig {
+        point_loss: PointLoss::Huber,
+        reject_at_footprint_bound: false,
+        ..ContactConfig::default()
+    };
+    let dragged = fit(&huber).unwrap();
+    let b = dragged.boxes_in_world[0].1;
+    let prior = car_prior();
+    assert!(
+        b.dimensions.width > 0.99 * prior.max.width && b.dimensions.length > 0.99 * prior.max.length,
+        "the Huber box is not at the bounds: {b:?}"
+    );
+    let gated = fit(&ContactConfig {
+        reject_at_footprint_bound: true,
+        ..huber
+    });
+    assert!(
+        matches!(gated, Err(ContactRejection::AtFootprintBound)),
+        "the box at the bounds was kept: {gated:?}"
+    );
+    let robust = fit(&ContactConfig::default()).unwrap();
+    assert_eq!(robust.motion, ContactMotion::Static);
+    let b = robust.boxes_in_world[0].1;
+    assert!(bev_iou(&b, &truth) > 0.7, "Cauchy box {b:?} vs {truth:?}");
+    assert!(b.dimensions.length < 0.95 * prior.max.length, "{b:?}");
+}
+
+/// The silhouette ratio shrinks a distant car's projection about its centre; a car that leaves the image is
+/// shrunk in 3D instead. At a distance the two agree to a pixel (so the ratio measured on whole cars carries
+/// over); close and deep, the 2D ratio would move the far end's edge by a share of the whole projection.
+#[test]
+fn a_truncated_box_is_shrunk_in_3d_which_matches_the_2d_ratio_at_a_distance() {
+    use super::problem::{Observation, Problem};
+    let r = drive(1, 0.0);
+    let camera = PinholeCamera::kitti();
+    let plane = r.ground_plane.unwrap();
+    let problem = |silhouette: [f64; 2]| Problem {
+        camera: &camera,
+        plane,
+        observations: Vec::new(),
+        times: vec![0.0],
+        motion: None,
+        prior_log: [0.0; 3],
+        sigma_log: [1.0; 3],
+        log_min: [-5.0; 3],
+        log_max: [5.0; 3],
+        silhouette,
+        outline: [0.17, 0.19],
+        huber: 2.0,
+        road_yaw: None,
+        road_yaw_sigma: 1.0,
+        points: Vec::new(),
+        point_sigma: 1.0,
+        point_loss: PointLoss::Cauchy,
+    };
+    let observation = |truncated: bool| Observation {
+        state: 0,
+        rotation: nalgebra::Matrix3::identity(),
+        translation: Vector3::zeros(),
+        bbox: crate::Box2d::new(0.0, 0.0, 1.0, 1.0),
+        bound_only: [false; 4],
+        truncated,
+    };
+    let (shrunk, plain) = (problem([0.964, 0.967]), problem([1.0, 1.0]));
+    let dims = Dimensions::new(1.45, 1.6, 4.2);
+    let far = on_road(2.8, 25.0, dims, std::f64::consts::FRAC_PI_2);
+    let (in_2d, in_3d) = (
+        shrunk.projection(&observation(false), &far).unwrap(),
+        shrunk.projection(&observation(true), &far).unwrap(),
+    );
+    for (a, b) in [
+        (in_2d.x1, in_3d.x1),
+        (in_2d.y1, in_3d.y1),
+        (in_2d.x2, in_3d.x2),
+        (in_2d.y2, in_3d.y2),
+    ] {
+        assert!((a - b).abs() < 1.0, "at 25 m: 2D {in_2d:?} vs 3D {in_3d:?}");
+    }
+    // Beside the camera, 4 m ahead: the projection reaches far beyond the image's right border.
+    let near = on_road(2.8, 4.0, dims, std::f64::consts::FRAC_PI_2);
+    let whole = plain.projection(&observation(true), &near).unwrap();
+    assert!(whole.x2 > 1.5 * f64::from(camera.width), "{whole:?}");
+    let in_2d = shrunk.projection(&observation(false), &near).unwrap();
+    let in_3d = shrunk.projection(&observation(true), &near).unwrap();
+    // The far end's (left) edge: 3D moves it by a few pixels, the 2D ratio by a share of the whole width.
+    let (moved_3d, moved_2d) = (in_3d.x1 - whole.x1, in_2d.x1 - whole.x1);
+    assert!(
+        moved_3d > 0.0 && moved_3d < 8.0,
+        "3D shrink moved the far edge {moved_3d:.1} px"
+    );
+    assert!(
+        moved_2d > 2.0 * moved_3d,
+        "2D shrink moved it {moved_2d:.1} px, 3D {moved_3d:.1} px"
+    );
 }

@@ -175,6 +175,7 @@ fn lost_step(record: &ObjectProvenance, chosen_elsewhere: bool) -> String {
             Some(ContactRejection::TooFewClearBoxes) => "too few unoccluded boxes".to_string(),
             Some(ContactRejection::TooFar) => "too far".to_string(),
             Some(ContactRejection::Implausible) => "implausible trajectory".to_string(),
+            Some(ContactRejection::AtFootprintBound) => "at the size bounds".to_string(),
             Some(ContactRejection::Disagrees { moving_agreement, .. }) => {
                 if moving_agreement.is_some() {
                     "neither model agrees".to_string()
