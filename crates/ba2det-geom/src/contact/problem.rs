@@ -3,8 +3,9 @@
 //! Unknowns: `S` object states `(x, z, yaw)` in the world frame (one for the static model, one per frame for the
 //! moving one), then the log size `(ln h, ln w, ln l)` shared by all states. The box stands on the road plane, so
 //! its bottom height follows from `(x, z)`. Residual blocks:
-//! - per 2D box: the four edges of the projected box (scaled about its centre by the silhouette ratio) minus the
-//!   annotated ones, pixels, Huber-weighted; truncated or occluded edges only bound the projection;
+//! - per 2D box: the four edges of the projected box (scaled about its centre by the silhouette ratio; a box
+//!   truncated at the image border is shrunk in 3D before it is projected) minus the annotated ones, pixels,
+//!   Huber-weighted; truncated or occluded edges only bound the projection;
 //! - moving model, per step: sideways velocity and yaw rate; per pair of steps: acceleration and yaw
 //!   acceleration, each divided by its standard deviation;
 //! - the size prior in log space;
