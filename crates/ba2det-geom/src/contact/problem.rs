@@ -121,17 +121,13 @@ impl Problem<'_> {
     /// a projection many times the image's width.
     pub fn projection(&self, o: &Observation, b: &Box3d) -> Option<Box2d> {
         let [sw, sh] = self.silhouette;
-        let shrunk;
-        let b = if o.truncated {
+        // The ratio shrinks the box itself where it is truncated, its projection elsewhere.
+        let (b, [pw, ph]) = if o.truncated {
             let d = b.dimensions;
-            shrunk = Box3d::new(
-                b.bottom_center - Vector3::new(0.0, 0.5 * (1.0 - sh) * d.height, 0.0),
-                Dimensions::new(sh * d.height, sw * d.width, sw * d.length),
-                b.yaw,
-            );
-            &shrunk
+            let dims = Dimensions::new(sh * d.height, sw * d.width, sw * d.length);
+            (Box3d::from_center(b.center(), dims, b.yaw), [1.0, 1.0])
         } else {
-            b
+            (*b, self.silhouette)
         };
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
@@ -144,11 +140,8 @@ impl Problem<'_> {
             lo = [lo[0].min(u), lo[1].min(w)];
             hi = [hi[0].max(u), hi[1].max(w)];
         }
-        if o.truncated {
-            return Some(Box2d::new(lo[0], lo[1], hi[0], hi[1]));
-        }
         let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
-        let (hw, hh) = (0.5 * sw * (hi[0] - lo[0]), 0.5 * sh * (hi[1] - lo[1]));
+        let (hw, hh) = (0.5 * pw * (hi[0] - lo[0]), 0.5 * ph * (hi[1] - lo[1]));
         Some(Box2d::new(cx - hw, cy - hh, cx + hw, cy + hh))
     }
 
