@@ -49,6 +49,63 @@ impl Dimensions {
     }
 }
 
+/// The upper part of a vehicle's silhouette ([`Box3d::outline_points`]): where its body ends and how its cabin
+/// (the glasshouse) sits on it. The default is the box: the body reaches the top, and the roof is as long and as
+/// wide as the box.
+///
+/// The synthetic renderer's cars ([`Cabin::RENDERED_CAR`]): the body goes up to 55 % of the height, 2 cm inside
+/// the box's sides (the tyres reach them), and the roof ends a third of the length in from either end, 9 cm
+/// inside the sides. (The renderer's roof ends 37–40 % behind the front and 23–25 % before the rear; a static
+/// box's heading is known only modulo π, and an asymmetric roof would put a box turned the other way 0.15 × its
+/// length too near or too far.) Real cars are of this kind too (roofs about half their length).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Cabin {
+    /// Height of the body's top (the belt line), fraction of the box's height.
+    pub belt: f64,
+    /// How far the roof's front end lies behind the box's front, fraction of the length.
+    pub front: f64,
+    /// How far the roof's rear end lies in front of the box's rear, fraction of the length.
+    pub rear: f64,
+    /// How far the body's sides lie inside the box's, metres.
+    pub body_side_inset_m: f64,
+    /// How far the roof's sides lie inside the box's, metres.
+    pub roof_side_inset_m: f64,
+}
+
+impl Default for Cabin {
+    /// The box.
+    fn default() -> Self {
+        Self {
+            belt: 1.0,
+            front: 0.0,
+            rear: 0.0,
+            body_side_inset_m: 0.0,
+            roof_side_inset_m: 0.0,
+        }
+    }
+}
+
+impl Cabin {
+    /// The synthetic renderer's cars (see the type's docs).
+    pub const RENDERED_CAR: Cabin = Cabin {
+        belt: 0.55,
+        front: 0.33,
+        rear: 0.33,
+        body_side_inset_m: 0.02,
+        roof_side_inset_m: 0.09,
+    };
+
+    /// Whether this is the box itself (the default).
+    pub fn is_box(&self) -> bool {
+        self.belt >= 1.0
+            && self.front <= 0.0
+            && self.rear <= 0.0
+            && self.body_side_inset_m <= 0.0
+            && self.roof_side_inset_m <= 0.0
+    }
+}
+
 /// A 3D box in a camera frame (KITTI label convention, see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Box3d {
@@ -154,12 +211,14 @@ impl Box3d {
             && local.y >= -height - margin
     }
 
-    /// The points that bound a vehicle's silhouette, camera frame: the 4 top corners, the 4 bottom corners raised
-    /// by `clearance_m` (the body ends above the road), and the 4 tyre contacts on the road, set in from the
-    /// front and the back by `wheel_inset` × the length, on the sides. Seen end-on, the lowest point of a car in
-    /// the image is where its front or rear tyres touch the road, not the corner of its box; a 2D box's bottom
-    /// edge is there. `(0, 0)` gives the 8 corners of the box (the wheel points coincide with the bottom ones).
-    pub fn outline_points(&self, clearance_m: f64, wheel_inset: f64) -> [Point3<f64>; 12] {
+    /// The points that bound a vehicle's silhouette, camera frame: the 4 tyre contacts on the road, set in from
+    /// the front and the back by `wheel_inset` × the length, on the box's sides; the 4 bottom corners of the body,
+    /// raised by `clearance_m` (the body ends above the road); the body's 4 top corners at the belt line; and the
+    /// 4 corners of the roof ([`Cabin`]). Seen end-on, the lowest point of a car in the image is where its front
+    /// or rear tyres touch the road, not the corner of its box; a 2D box's bottom edge is there. `(0, 0)` and the
+    /// default cabin give the 8 corners of the box (the tyre points coincide with the bottom ones, the belt's with
+    /// the roof's).
+    pub fn outline_points(&self, clearance_m: f64, wheel_inset: f64, cabin: &Cabin) -> [Point3<f64>; 16] {
         let Dimensions {
             height: h,
             width: w,
@@ -167,6 +226,13 @@ impl Box3d {
         } = self.dimensions;
         let clearance = clearance_m.clamp(0.0, 0.5 * h);
         let wheel = 0.5 * l - wheel_inset.clamp(0.0, 0.5) * l;
+        let belt = cabin.belt.clamp(0.0, 1.0).max(clearance / h.max(1e-9)) * h;
+        let body = (0.5 * w - cabin.body_side_inset_m).max(0.0);
+        let roof_side = (0.5 * w - cabin.roof_side_inset_m).max(0.0);
+        // The roof's ends: the front (+x) one set back by `front`, the rear one by `rear` (at least a sliver long).
+        let (front, rear) = (cabin.front.clamp(0.0, 1.0), cabin.rear.clamp(0.0, 1.0));
+        let spare = (1.0 - front - rear).min(0.0) * 0.5;
+        let roof = [0.5 * l - (front + spare) * l, -(0.5 * l - (rear + spare) * l)];
         let r = rotation_about_y(self.yaw);
         let local = |x: f64, y: f64, z: f64| self.bottom_center + r * Vector3::new(x, y, z);
         let ends = [(1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0)];
@@ -174,25 +240,28 @@ impl Box3d {
             let (sx, sz) = ends[i % 4];
             match i / 4 {
                 0 => local(sx * wheel, 0.0, 0.5 * sz * w),
-                1 => local(0.5 * sx * l, -clearance, 0.5 * sz * w),
-                _ => local(0.5 * sx * l, -h, 0.5 * sz * w),
+                1 => local(0.5 * sx * l, -clearance, sz * body),
+                2 => local(0.5 * sx * l, -belt, sz * body),
+                _ => local(if sx > 0.0 { roof[0] } else { roof[1] }, -h, sz * roof_side),
             }
         })
     }
 
     /// [`Self::project_to_image`] of the vehicle outline ([`Self::outline_points`]); the plain box when the
-    /// outline is `(0, 0)` or reaches behind the near plane (a camera that close sees a truncated object).
+    /// outline is `(0, 0)` with the default cabin, or reaches behind the near plane (a camera that close sees a
+    /// truncated object).
     pub fn project_outline_to_image(
         &self,
         camera: &PinholeCamera,
         clearance_m: f64,
         wheel_inset: f64,
+        cabin: &Cabin,
     ) -> Option<Box2d> {
-        if clearance_m <= 0.0 && wheel_inset <= 0.0 {
+        if clearance_m <= 0.0 && wheel_inset <= 0.0 && cabin.is_box() {
             return self.project_to_image(camera);
         }
         let near = crate::camera::MIN_PROJECTION_DEPTH * 10.0 - camera.offset.z;
-        let points = self.outline_points(clearance_m, wheel_inset);
+        let points = self.outline_points(clearance_m, wheel_inset, cabin);
         if points.iter().any(|p| p.z < near) {
             return self.project_to_image(camera);
         }
@@ -279,14 +348,14 @@ mod tests {
     fn the_vehicle_outline_is_the_box_at_zero_and_ends_at_the_tyres_otherwise() {
         let b = car();
         let box_points = b.corners();
-        let plain = b.outline_points(0.0, 0.0);
+        let plain = b.outline_points(0.0, 0.0, &Cabin::default());
         for p in plain {
             assert!(
                 box_points.iter().any(|c| (c - p).norm() < 1e-12),
                 "{p:?} is no corner"
             );
         }
-        let outline = b.outline_points(0.17, 0.19);
+        let outline = b.outline_points(0.17, 0.19, &Cabin::default());
         let local = |p: &Point3<f64>| rotation_about_y(b.yaw).inverse() * (p - b.bottom_center);
         let (h, l) = (b.dimensions.height, b.dimensions.length);
         // Tyre contacts on the road, set in; raised body corners at the ends; the top as the box's.
@@ -307,10 +376,79 @@ mod tests {
         // and keeps its top and sides.
         let camera = PinholeCamera::kitti();
         let a = b.project_to_image(&camera).unwrap();
-        let o = b.project_outline_to_image(&camera, 0.17, 0.19).unwrap();
+        let o = b
+            .project_outline_to_image(&camera, 0.17, 0.19, &Cabin::default())
+            .unwrap();
         assert!(o.y2 < a.y2 - 0.3, "outline bottom {} vs box {}", o.y2, a.y2);
         assert_relative_eq!(o.y1, a.y1, epsilon = 1e-9);
-        assert_eq!(b.project_outline_to_image(&camera, 0.0, 0.0), Some(a));
+        assert_eq!(
+            b.project_outline_to_image(&camera, 0.0, 0.0, &Cabin::default()),
+            Some(a)
+        );
+    }
+
+    #[test]
+    fn the_cabin_sets_the_roof_back_and_in_and_the_body_ends_at_the_belt() {
+        let b = car();
+        let cabin = Cabin::RENDERED_CAR;
+        let outline = b.outline_points(0.17, 0.19, &cabin);
+        let local = |p: &Point3<f64>| rotation_about_y(b.yaw).inverse() * (p - b.bottom_center);
+        let Dimensions {
+            height: h,
+            width: w,
+            length: l,
+        } = b.dimensions;
+        // Tyres on the box's sides; the body 2 cm inside them, up to the belt; the roof set back and in.
+        for p in &outline[..4] {
+            assert_relative_eq!(local(p).z.abs(), 0.5 * w, epsilon = 1e-12);
+        }
+        for p in &outline[4..12] {
+            assert_relative_eq!(local(p).z.abs(), 0.5 * w - 0.02, epsilon = 1e-12);
+            assert_relative_eq!(local(p).x.abs(), 0.5 * l, epsilon = 1e-12);
+        }
+        for p in &outline[8..12] {
+            assert_relative_eq!(local(p).y, -0.55 * h, epsilon = 1e-12);
+        }
+        let roof: Vec<Vector3<f64>> = outline[12..].iter().map(local).collect();
+        for q in &roof {
+            assert_relative_eq!(q.y, -h, epsilon = 1e-12);
+            assert_relative_eq!(q.z.abs(), 0.5 * w - 0.09, epsilon = 1e-12);
+        }
+        let front = roof.iter().map(|q| q.x).fold(f64::NEG_INFINITY, f64::max);
+        let rear = roof.iter().map(|q| q.x).fold(f64::INFINITY, f64::min);
+        assert_relative_eq!(front, 0.5 * l - 0.33 * l, epsilon = 1e-12);
+        assert_relative_eq!(rear, -0.5 * l + 0.33 * l, epsilon = 1e-12);
+        // Seen from behind and above (the camera is higher than the car), the far end of the roof is the top of
+        // the image: a shorter roof ends lower; the bottom is the tyres', as without the cabin.
+        let camera = PinholeCamera::kitti();
+        let ahead = Box3d::new(
+            Point3::new(0.5, 1.65, 12.0),
+            Dimensions::new(1.45, 1.7, 4.2),
+            -std::f64::consts::FRAC_PI_2,
+        );
+        let a = ahead
+            .project_outline_to_image(&camera, 0.17, 0.19, &Cabin::default())
+            .unwrap();
+        let c = ahead
+            .project_outline_to_image(&camera, 0.17, 0.19, &cabin)
+            .unwrap();
+        assert!(c.y1 > a.y1 + 0.5, "roof top {} vs box top {}", c.y1, a.y1);
+        assert_relative_eq!(c.y2, a.y2, epsilon = 1e-9);
+        // The body's 2 cm inset shows at 12 m as up to 1.5 px at the sides.
+        assert!(c.x1 >= a.x1 && c.x1 < a.x1 + 2.0, "{} vs {}", c.x1, a.x1);
+        assert!(c.x2 <= a.x2 && c.x2 > a.x2 - 2.0, "{} vs {}", c.x2, a.x2);
+        // Roof insets that overlap leave a roof of no length, never one turned inside out.
+        let squeezed = Cabin {
+            front: 0.7,
+            rear: 0.6,
+            ..cabin
+        };
+        let xs: Vec<f64> = b.outline_points(0.17, 0.19, &squeezed)[12..]
+            .iter()
+            .map(|p| local(p).x)
+            .collect();
+        assert!(xs.iter().all(|x| (x - xs[0]).abs() < 1e-9), "{xs:?}");
+        assert!(Cabin::default().is_box() && !cabin.is_box());
     }
 
     fn car() -> Box3d {

@@ -44,7 +44,7 @@ pub mod track3d;
 pub mod triangulation;
 
 pub use box2d::Box2d;
-pub use box3d::{Box3d, Dimensions, alpha_from_yaw, yaw_from_alpha};
+pub use box3d::{Box3d, Cabin, Dimensions, alpha_from_yaw, yaw_from_alpha};
 pub use camera::{Intrinsics, KITTI_HEIGHT, KITTI_INTRINSICS, KITTI_WIDTH, PinholeCamera};
 pub use error::GeometryError;
 pub use object_ba::{ObjectBaConfig, ObjectBaResult, ObjectTrack, refine_object_track};

@@ -4,12 +4,16 @@
 //! takes no output folder.
 //!
 //! ```text
-//! cargo run --release -p ba2det-pipeline --example box_projection_bias -- [--outline C,I] DATA_ROOT [DATA_ROOT…]
+//! cargo run --release -p ba2det-pipeline --example box_projection_bias -- [--outline C,I] [--rendered-cabin] DATA_ROOT [DATA_ROOT…]
 //! ```
 //! `--outline` projects the vehicle outline (`AgreementConfig::outline`: body clearance in metres, tyre inset as
-//! a fraction of the length) instead of the box. Besides the size ratios it prints each edge's median offset
-//! (annotated − projected, as a fraction of the projected size): a bottom edge above the projection's is what
-//! the outline models.
+//! a fraction of the length) instead of the box; `--rendered-cabin` adds the synthetic renderer's cabin
+//! (`ba2det_geom::Cabin::RENDERED_CAR`: the body up to the belt line, a shorter and narrower roof). Besides the
+//! size ratios it prints each edge's median offset (annotated − projected, as a fraction of the projected size):
+//! a bottom edge above the projection's is what the outline models. Then, near (2–15 m) and far (15–50 m)
+//! apart, each edge's mean offset and mean absolute offset in pixels, with the outermost covered pixel centres
+//! taken half a pixel inside the outline (`AgreementConfig::edge_inset_px` 0.5): what is left is the model's
+//! error.
 //! `DATA_ROOT` is a KITTI tracking folder with 3D labels (e.g. `/tmp/ba2det-pseudo-synth/201/data` written by the
 //! `pseudo_synth` example, or `../shared/data/kitti-tracking-labels`: real KITTI, CC BY-NC-SA 3.0). Sequences
 //! without images are taken at KITTI's 1242×375.
@@ -17,7 +21,7 @@
 use std::path::PathBuf;
 
 use ba2det_data::kitti::{TrackingDataset, read_calib};
-use ba2det_geom::PinholeCamera;
+use ba2det_geom::{Cabin, PinholeCamera};
 use clap::Parser;
 
 /// Compares annotated 2D boxes with the projections of their 3D boxes.
@@ -28,6 +32,9 @@ struct Args {
     /// Projects the vehicle outline `CLEARANCE_M,WHEEL_INSET` instead of the box.
     #[arg(long, value_delimiter = ',')]
     outline: Option<Vec<f64>>,
+    /// Adds the renderer's cabin to the outline (`Cabin::RENDERED_CAR`).
+    #[arg(long)]
+    rendered_cabin: bool,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -42,10 +49,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some(&[c, i]) => [c, i],
         Some(o) => return Err(format!("--outline takes CLEARANCE_M,WHEEL_INSET, not {o:?}").into()),
     };
+    let cabin = if args.rendered_cabin {
+        Cabin::RENDERED_CAR
+    } else {
+        Cabin::default()
+    };
     for root in args.data_roots {
         let dataset = TrackingDataset::open(&root);
         let (mut w, mut h, mut iou) = (Vec::new(), Vec::new(), Vec::new());
         let mut edges: [Vec<f64>; 4] = Default::default();
+        // Per range (near, far): pixel offsets of the four edges, after the half-pixel inset.
+        let mut pixels: [Vec<[f64; 4]>; 2] = Default::default();
         let names: Vec<String> = match &dataset {
             Ok(d) => d.sequence_names(),
             Err(_) => Vec::new(),
@@ -83,7 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if b.bottom_center.z > 50.0 || b.bottom_center.z < 2.0 {
                     continue;
                 }
-                let Some(p) = b.project_outline_to_image(&camera, outline[0], outline[1]) else {
+                let Some(p) = b.project_outline_to_image(&camera, outline[0], outline[1], &cabin) else {
                     continue;
                 };
                 for (e, d) in edges.iter_mut().zip([
@@ -94,6 +108,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 ]) {
                     e.push(d);
                 }
+                let near = usize::from(b.bottom_center.z >= 15.0);
+                pixels[near].push([
+                    a.x1 - (p.x1 + 0.5),
+                    a.y1 - (p.y1 + 0.5),
+                    a.x2 - (p.x2 - 0.5),
+                    a.y2 - (p.y2 - 0.5),
+                ]);
                 w.push(a.width() / p.width());
                 h.push(a.height() / p.height());
                 iou.push(a.iou(&p));
@@ -111,6 +132,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!(
             "  edge offsets (annotated − projected, fraction of the projection): left {l:+.3}, top {t:+.3}, right {r:+.3}, bottom {b:+.3}"
         );
+        for (range, offsets) in ["2–15 m", "15–50 m"].iter().zip(&pixels) {
+            let n = offsets.len().max(1) as f64;
+            let mean = |f: &dyn Fn(f64) -> f64, i: usize| offsets.iter().map(|o| f(o[i])).sum::<f64>() / n;
+            let line = |f: &dyn Fn(f64) -> f64| {
+                (0..4)
+                    .map(|i| format!("{:+.2}", mean(f, i)))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            println!(
+                "  {range} ({} cars), pixels after a 0.5 px inset, left top right bottom: mean {}, mean absolute {}",
+                offsets.len(),
+                line(&|d| d),
+                line(&f64::abs)
+            );
+        }
     }
     Ok(())
 }

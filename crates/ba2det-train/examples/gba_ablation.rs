@@ -38,7 +38,7 @@ use ba2det_data::synth::{SceneKind, SynthConfig, generate_dataset};
 use ba2det_eval::{FrameKey, Frames, GtObject, MotionFilter, PseudoLabelConfig, pseudo_label_quality};
 use ba2det_geom::cluster::synthetic::{SceneConfig, SyntheticScene};
 use ba2det_geom::iou::bev_iou;
-use ba2det_geom::{Box3d, Reconstruction};
+use ba2det_geom::{Box3d, Cabin, Reconstruction};
 use ba2det_pipeline::labels::read_label_set;
 use ba2det_pipeline::pseudo::{IncompletePolicy, PseudoConfig, frame_labels, pseudo_label};
 use ba2det_train::stages::gba::{
@@ -96,6 +96,11 @@ struct Args {
     /// `examples/box_projection_bias --outline 0.17,0.19`), as the synthetic configs do.
     #[arg(long)]
     silhouette: bool,
+    /// The renderer's outline with its cabin instead (`AgreementConfig::cabin` = `Cabin::RENDERED_CAR`, the
+    /// annotations' half-pixel inset `AgreementConfig::edge_inset_px` 0.5, no ratio; measured by
+    /// `examples/box_projection_bias --outline 0.17,0.19 --rendered-cabin`).
+    #[arg(long, conflicts_with = "silhouette")]
+    cabin: bool,
     /// Overrides the silhouette ratio (`AgreementConfig::silhouette_scale`), `W,H`; applied after `--silhouette`.
     #[arg(long, value_delimiter = ',')]
     silhouette_scale: Option<Vec<f64>>,
@@ -270,9 +275,16 @@ fn rendered(seed: u64, args: &Args) -> Result<(), Error> {
     if args.no_select {
         config.gba.select_by_agreement = false;
     }
+    let agreement = &mut config.pseudo.boxfit.agreement;
     if args.silhouette {
-        config.pseudo.boxfit.agreement.silhouette_scale = [0.964, 0.967];
-        config.pseudo.boxfit.agreement.outline = [0.17, 0.19];
+        agreement.silhouette_scale = [0.964, 0.967];
+        agreement.outline = [0.17, 0.19];
+    }
+    if args.cabin {
+        agreement.silhouette_scale = [1.0, 1.0];
+        agreement.outline = [0.17, 0.19];
+        agreement.cabin = Cabin::RENDERED_CAR;
+        agreement.edge_inset_px = 0.5;
     }
     if let Some(s) = &args.silhouette_scale {
         if s.len() != 2 {

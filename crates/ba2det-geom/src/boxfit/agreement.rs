@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::pose::CameraFromCamera;
-use crate::{Box2d, Box3d, Reconstruction};
+use crate::{Box2d, Box3d, Cabin, Reconstruction};
 
 /// Settings of [`box_agreement`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -40,6 +40,16 @@ pub struct AgreementConfig {
     /// (0.15–0.2 m, overhangs 17–22 % of the length). With the outline, what is left of the silhouette ratio is
     /// the rounding of the body, about the same in width and height.
     pub outline: [f64; 2],
+    /// The vehicle's cabin in the outline ([`crate::Cabin`]): where the body ends and how long and wide the roof
+    /// is. The default is the box's top. The synthetic renderer's cars: [`crate::Cabin::RENDERED_CAR`], with which
+    /// the silhouette ratio is 1 (the shape, not a ratio, explains why a car seen close and at an angle fills its
+    /// box differently from one seen far and end-on).
+    pub cabin: Cabin,
+    /// The annotated box's edges lie this many pixels inside the (scaled) projection's: 0.5 for boxes of
+    /// inclusive pixel indices around a rasterised silhouette (a pixel counts when its centre is covered, so the
+    /// outermost covered centres lie half a pixel inside the outline on average), as the synthetic renderer's
+    /// are. 0 (the default) compares the projection as it is.
+    pub edge_inset_px: f64,
 }
 
 impl Default for AgreementConfig {
@@ -53,6 +63,8 @@ impl Default for AgreementConfig {
             silhouette_scale: [1.0, 1.0],
             edge_tolerance_px: 0.0,
             outline: [0.0, 0.0],
+            cabin: Cabin::default(),
+            edge_inset_px: 0.0,
         }
     }
 }
@@ -98,6 +110,41 @@ impl AgreementConfig {
                 "agreement outline wheel inset (in [0, 0.5))",
                 self.outline[1],
                 (0.0..0.5).contains(&self.outline[1]),
+            ),
+            (
+                "agreement cabin belt (in [0, 1])",
+                self.cabin.belt,
+                (0.0..=1.0).contains(&self.cabin.belt),
+            ),
+            (
+                "agreement cabin front (in [0, 1))",
+                self.cabin.front,
+                (0.0..1.0).contains(&self.cabin.front),
+            ),
+            (
+                "agreement cabin rear (in [0, 1))",
+                self.cabin.rear,
+                (0.0..1.0).contains(&self.cabin.rear),
+            ),
+            (
+                "agreement cabin front + rear (< 1)",
+                self.cabin.front + self.cabin.rear,
+                self.cabin.front + self.cabin.rear < 1.0,
+            ),
+            (
+                "agreement cabin body_side_inset_m (in [0, 1] m)",
+                self.cabin.body_side_inset_m,
+                (0.0..=1.0).contains(&self.cabin.body_side_inset_m),
+            ),
+            (
+                "agreement cabin roof_side_inset_m (in [0, 1] m)",
+                self.cabin.roof_side_inset_m,
+                (0.0..=1.0).contains(&self.cabin.roof_side_inset_m),
+            ),
+            (
+                "agreement edge_inset_px (in [0, 5])",
+                self.edge_inset_px,
+                (0.0..=5.0).contains(&self.edge_inset_px),
             ),
         ];
         first_invalid(&checks)
@@ -239,6 +286,15 @@ impl Default for RefineConfig {
 
 const MIN_GAIN: f64 = 0.05;
 
+/// The box an annotation of the silhouette whose outline projects to `projection` should have: scaled about its
+/// centre by `scale` (width, height), then `inset_px` taken off every edge (never past the centre).
+pub(crate) fn silhouette_box(projection: &Box2d, scale: [f64; 2], inset_px: f64) -> Box2d {
+    let c = projection.center();
+    let hw = (0.5 * scale[0] * projection.width() - inset_px).max(0.0);
+    let hh = (0.5 * scale[1] * projection.height() - inset_px).max(0.0);
+    Box2d::new(c.x - hw, c.y - hh, c.x + hw, c.y + hh)
+}
+
 /// The frames a box is scored in: camera poses and annotated boxes of the untruncated, registered frames.
 struct ScoredFrames<'a> {
     reconstruction: &'a Reconstruction,
@@ -246,6 +302,8 @@ struct ScoredFrames<'a> {
     silhouette_scale: [f64; 2],
     edge_tolerance_px: f64,
     outline: [f64; 2],
+    cabin: Cabin,
+    edge_inset_px: f64,
 }
 
 impl<'a> ScoredFrames<'a> {
@@ -269,24 +327,23 @@ impl<'a> ScoredFrames<'a> {
             silhouette_scale: config.silhouette_scale,
             edge_tolerance_px: config.edge_tolerance_px,
             outline: config.outline,
+            cabin: config.cabin,
+            edge_inset_px: config.edge_inset_px,
         }
     }
 
     /// Per-frame IoU of the projected box with the annotated one, ascending.
     fn ious(&self, box_in_world: &Box3d) -> Vec<f64> {
         let camera = &self.reconstruction.camera;
-        let [sx, sy] = self.silhouette_scale;
         let mut ious: Vec<f64> = self
             .frames
             .iter()
             .map(|(camera_from_world, annotated)| {
                 box_in_world
                     .transformed(camera_from_world)
-                    .project_outline_to_image(camera, self.outline[0], self.outline[1])
+                    .project_outline_to_image(camera, self.outline[0], self.outline[1], &self.cabin)
                     .map_or(0.0, |p| {
-                        let c = p.center();
-                        let (hw, hh) = (0.5 * sx * p.width(), 0.5 * sy * p.height());
-                        Box2d::new(c.x - hw, c.y - hh, c.x + hw, c.y + hh)
+                        silhouette_box(&p, self.silhouette_scale, self.edge_inset_px)
                             .iou_with_tolerance(annotated, self.edge_tolerance_px)
                     })
             })

@@ -19,6 +19,7 @@ pub mod fit;
 pub mod prior;
 pub mod rectangle;
 
+pub(crate) use agreement::silhouette_box;
 pub use agreement::{AgreementConfig, BoxAgreement, RefineConfig, box_agreement, refine_to_boxes};
 pub use config::{BoxFitConfig, ClassPrior, ClassPriors, CompletenessConfig, RectangleCriterion};
 pub use fit::{FittedBox, fit_box, fit_objects, refine_with_prior};

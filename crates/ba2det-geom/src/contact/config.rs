@@ -24,6 +24,14 @@ pub struct ContactConfig {
     pub min_clear_boxes: usize,
     /// An object with at least this many cluster points needs no unoccluded box (its points hold the box).
     pub min_points_for_occluded: usize,
+    /// Whether a box the annotation marks fully visible (KITTI occlusion level 0) keeps all four edges even where
+    /// they lie inside the box of a nearer object ([`super::hidden_edges`]): two boxes overlap where the objects'
+    /// outlines do not (a car in the next lane beside the van ahead), and an edge taken for hidden only bounds the
+    /// projection, which leaves the box free to grow and turn there. Off by default: the label format for one's
+    /// own boxes (README, "Run on your own video") writes 0 for every box, and on rendered jams it bought recall
+    /// at the cost of precision (README, "How the defaults were chosen"). Turn it on for annotations whose
+    /// occlusion field was filled in (KITTI's own).
+    pub visible_flag_clears_edges: bool,
     /// Standard deviation of a cluster point's distance outside the static box's footprint, metres.
     pub point_sigma_m: f64,
     /// How a point's distance outside the footprint costs ([`PointLoss`]).
@@ -46,8 +54,14 @@ pub struct ContactConfig {
     pub fps: f64,
     /// Standard deviation of the acceleration, m/s².
     pub accel_sigma_mps2: f64,
-    /// Standard deviation of the yaw rate, rad/s (keeps a standing car from spinning).
+    /// Standard deviation of the yaw rate, rad/s, at speed (see [`Self::turn_sigma_rad_per_m`]).
     pub yaw_rate_sigma: f64,
+    /// Standard deviation of the yaw change per metre travelled, rad/m: a car turns only while it moves, so the
+    /// yaw rate's standard deviation is the smaller of [`Self::yaw_rate_sigma`] and this × the speed (plus
+    /// 0.02 rad/s). A car queued beside the ego car that stops with it keeps the heading it drove in, where its
+    /// 2D boxes alone (the same view frame after frame) would let a turned, wider box explain them as well.
+    /// 0 switches it off (the yaw rate's standard deviation is [`Self::yaw_rate_sigma`] at any speed).
+    pub turn_sigma_rad_per_m: f64,
     /// Standard deviation of the change of yaw rate, rad/s².
     pub yaw_accel_sigma: f64,
     /// Standard deviation of the sideways velocity (cars move along their heading), m/s.
@@ -63,7 +77,9 @@ pub struct ContactConfig {
     /// A static box across the road (yaw more than 30° off the road direction) is refitted standing along the
     /// road, and that fit is kept when its agreement with the 2D boxes is at most this much lower: a car in a
     /// parked row seen end-on shows only slivers, which a box across the road at the size prior's bounds explains
-    /// as well. 0 switches it off.
+    /// as well. Likewise a moving trajectory whose boxes stand more than 30° off its own direction of travel in a
+    /// fifth of its frames is refitted along it: a car queued beside the ego car is seen the same way frame after
+    /// frame, and a turned, wider box explains those views as well. 0 switches both off.
     pub along_road_tolerance: f64,
     /// A moving trajectory that travelled less than this is a static object the static model could not explain:
     /// no candidate, metres.
@@ -83,6 +99,13 @@ pub struct ContactConfig {
     /// truncated at the border and its points reach into a neighbour, or it is a car queued ahead that moves
     /// with the ego car while the camera stands (README, "How the defaults were chosen").
     pub reject_at_footprint_bound: bool,
+    /// A static box none of whose 2D boxes shows where the object meets the road (every bottom edge hidden,
+    /// occluded or at the border: [`super::ContactFit::ground_contacts`] 0) must agree with them at least this well,
+    /// and is rejected when it needs its class's largest length (within 1 %, with
+    /// [`Self::reject_at_footprint_bound`]). Its distance then rests on the top and side edges and the size prior
+    /// alone, and a longer box farther or a shorter one nearer explains slivers between occluders as well. 0
+    /// switches the agreement test off.
+    pub hidden_bottom_min_agreement: f64,
     /// Trajectories faster than this anywhere are dropped, m/s.
     pub max_speed_mps: f64,
     /// Objects whose initial ground contact is farther than this are not fitted, metres.
@@ -108,7 +131,8 @@ impl Default for ContactConfig {
     /// KITTI's frame rate: 2 px Huber, a 10 % size prior (6 % on the width), static boxes at agreement 0.7 with a
     /// pull of σ 0.2 towards the road direction, at least 3 unoccluded boxes unless 20 cluster points hold the
     /// box, moving ones at agreement 0.6 after 1 m of travel, accelerations of 2 m/s², no sideways slip beyond
-    /// 0.3 m/s.
+    /// 0.3 m/s; the dense-traffic settings (drift, footprint bound, hidden bottoms, turning, refits) on rendered
+    /// jams (README, "How the defaults were chosen").
     fn default() -> Self {
         Self {
             enabled: true,
@@ -117,6 +141,7 @@ impl Default for ContactConfig {
             min_boxes: 3,
             min_clear_boxes: 3,
             min_points_for_occluded: 20,
+            visible_flag_clears_edges: false,
             point_sigma_m: 0.15,
             point_loss: PointLoss::Cauchy,
             min_box_height_px: 8.0,
@@ -129,6 +154,7 @@ impl Default for ContactConfig {
             fps: 10.0,
             accel_sigma_mps2: 2.0,
             yaw_rate_sigma: 0.5,
+            turn_sigma_rad_per_m: 0.1,
             yaw_accel_sigma: 1.0,
             lateral_sigma_mps: 0.3,
             road_yaw_sigma: 0.2,
@@ -138,6 +164,7 @@ impl Default for ContactConfig {
             min_heading_travel_m: 2.0,
             static_max_contact_drift: 0.3,
             reject_at_footprint_bound: true,
+            hidden_bottom_min_agreement: 0.9,
             max_speed_mps: 40.0,
             max_distance_m: 80.0,
             max_iterations: 30,
@@ -153,7 +180,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 23] = [
+        let checks: [(&'static str, f64, bool); 25] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -215,6 +242,11 @@ impl ContactConfig {
                 positive(self.size_log_sigma[2]),
             ),
             (
+                "contact hidden_bottom_min_agreement (in [0, 1])",
+                self.hidden_bottom_min_agreement,
+                unit(self.hidden_bottom_min_agreement),
+            ),
+            (
                 "contact static_min_agreement (in [0, 1])",
                 self.static_min_agreement,
                 unit(self.static_min_agreement),
@@ -229,6 +261,11 @@ impl ContactConfig {
                 "contact accel_sigma_mps2 (> 0)",
                 self.accel_sigma_mps2,
                 positive(self.accel_sigma_mps2),
+            ),
+            (
+                "contact turn_sigma_rad_per_m (≥ 0)",
+                self.turn_sigma_rad_per_m,
+                self.turn_sigma_rad_per_m >= 0.0,
             ),
             (
                 "contact yaw_rate_sigma (> 0)",

@@ -110,8 +110,8 @@ pub enum ContactRejection {
     },
     /// The moving model needs an implausible speed or leaves the road.
     Implausible,
-    /// The box that agrees needs its class's largest (or smallest) width and length at once
-    /// ([`ContactConfig::reject_at_footprint_bound`]).
+    /// The box that agrees needs its class's largest (or smallest) width and length at once, or, where no box
+    /// shows where the object meets the road, its largest length ([`ContactConfig::reject_at_footprint_bound`]).
     AtFootprintBound,
 }
 
@@ -251,9 +251,13 @@ pub fn fit_track(
         log_max: log(prior.max),
         silhouette: agreement.silhouette_scale,
         outline: agreement.outline,
+        cabin: agreement.cabin,
+        edge_inset: agreement.edge_inset_px,
         huber: config.edge_huber_px,
         road_yaw: None,
         road_yaw_sigma: 1.0,
+        headings: Vec::new(),
+        heading_sigma: 1.0,
         points: Vec::new(),
         point_sigma: 1.0,
         point_loss: config.point_loss,
@@ -318,8 +322,23 @@ pub fn fit_track(
     let drifting = config.static_max_contact_drift > 0.0
         && drift.is_some_and(|(drift, distance)| drift > config.static_max_contact_drift * distance);
     let oversized = |b: &Box3d| config.reject_at_footprint_bound && at_footprint_bound(b, prior);
-    let static_oversized = static_boxes.first().is_some_and(|(_, b)| oversized(b));
-    let static_agrees = static_agreement.is_some_and(|a| a >= config.static_min_agreement);
+    // No bottom edge where it meets the road: its distance rests on the size prior, and a box at the prior's
+    // longest is a sliver explained by length.
+    let hidden_bottom = ground_contacts == 0;
+    let static_oversized = static_boxes.first().is_some_and(|(_, b)| {
+        oversized(b)
+            || (hidden_bottom
+                && config.reject_at_footprint_bound
+                && b.dimensions.length >= (1.0 - FOOTPRINT_BOUND_WITHIN) * prior.max.length)
+    });
+    let static_min_agreement = if hidden_bottom {
+        config
+            .static_min_agreement
+            .max(config.hidden_bottom_min_agreement)
+    } else {
+        config.static_min_agreement
+    };
+    let static_agrees = static_agreement.is_some_and(|a| a >= static_min_agreement);
     if !drifting && !static_oversized && static_agrees {
         return Ok(ContactFit {
             motion: ContactMotion::Static,
@@ -342,7 +361,9 @@ pub fn fit_track(
             }
         }
     };
-    if !config.moving || observations.len() < 3 {
+    // A trajectory needs boxes that show where the object meets the road: without any, each frame's distance
+    // rests on the size prior alone.
+    if !config.moving || observations.len() < 3 || hidden_bottom {
         return Err(rejection(None));
     }
 
@@ -351,6 +372,7 @@ pub fn fit_track(
     let motion = MotionPrior {
         accel: config.accel_sigma_mps2,
         yaw_rate: config.yaw_rate_sigma,
+        turn: config.turn_sigma_rad_per_m,
         yaw_accel: config.yaw_accel_sigma,
         lateral: config.lateral_sigma_mps,
     };
@@ -360,7 +382,7 @@ pub fn fit_track(
     for start_yaw in [None, Some(static_yaw)] {
         let mut start = Vec::with_capacity(problem.unknowns());
         for (i, p) in positions.iter().enumerate() {
-            let yaw = start_yaw.unwrap_or_else(|| motion_yaw(&positions, i).unwrap_or(static_yaw));
+            let yaw = start_yaw.unwrap_or_else(|| motion_yaw(&positions, i, 3, 0.5).unwrap_or(static_yaw));
             start.extend([p.x, p.y, yaw]);
         }
         unwrap_yaws(&mut start, positions.len());
@@ -374,6 +396,57 @@ pub fn fit_track(
         return Err(ContactRejection::TooFewBoxes);
     };
     let s = observations.len();
+    // Across its own track: a trajectory whose boxes stand more than 30° off the direction it travels in (where
+    // it stands: the direction it last or next travelled in, as a car keeps its heading through a stop) in at
+    // least [`ACROSS_TRACK_SHARE`] of its frames is refitted along it, and that fit is kept unless it agrees
+    // clearly worse with the 2D boxes. A car queued beside the ego car is seen the same way frame after frame, and
+    // a turned, wider box explains those views as well; the turn costs little while it slows down.
+    if config.along_road_tolerance > 0.0 {
+        let moving_boxes = |v: &[f64]| -> Vec<(usize, Box3d)> {
+            observations
+                .iter()
+                .enumerate()
+                .map(|(i, o)| (o.frame, problem.box_of(v, i)))
+                .collect()
+        };
+        let track: Vec<Point2<f64>> = (0..s).map(|i| Point2::new(v[3 * i], v[3 * i + 1])).collect();
+        let travelled: Vec<Option<f64>> = (0..s)
+            .map(|i| motion_yaw(&track, i, HEADING_HALF_WINDOW, HEADING_MIN_TRAVEL_M))
+            .collect();
+        let headings: Vec<Option<f64>> = (0..s)
+            .map(|i| {
+                (0..s)
+                    .filter_map(|j| travelled[j].map(|h| (i.abs_diff(j), h)))
+                    .min_by_key(|(d, _)| *d)
+                    .map(|(_, h)| h)
+            })
+            .collect();
+        let off = headings
+            .iter()
+            .enumerate()
+            .filter(|(i, h)| h.is_some_and(|h| across(v[3 * i + 2], h)))
+            .count();
+        if off >= 3 && off as f64 >= ACROSS_TRACK_SHARE * s as f64 {
+            let mut along = problem.clone();
+            along.headings = headings.clone();
+            along.heading_sigma = ALONG_ROAD_SIGMA;
+            let mut start = v.clone();
+            for (i, h) in headings.iter().enumerate() {
+                if let Some(h) = h {
+                    start[3 * i + 2] = *h;
+                }
+            }
+            unwrap_yaws(&mut start, s);
+            let (w, _) = along.solve(start, config.max_iterations);
+            let free = per_frame_agreement(reconstruction, &problem, &moving_boxes(&v), agreement);
+            let refit = per_frame_agreement(reconstruction, &problem, &moving_boxes(&w), agreement);
+            if let (Some(a), Some(free)) = (refit, free)
+                && a >= free - config.along_road_tolerance
+            {
+                v = w;
+            }
+        }
+    }
     let first = Point2::new(v[0], v[1]);
     let last = Point2::new(v[3 * (s - 1)], v[3 * (s - 1) + 1]);
     let travel_m = (last - first).norm();
@@ -431,7 +504,7 @@ pub fn fit_track(
 /// Whether `b` is as wide and as long as the largest plausible object of its class, or as narrow and as short as
 /// the smallest (within 1 %).
 fn at_footprint_bound(b: &Box3d, prior: &ClassPrior) -> bool {
-    const WITHIN: f64 = 0.01;
+    const WITHIN: f64 = FOOTPRINT_BOUND_WITHIN;
     let d = b.dimensions;
     let largest =
         d.width >= (1.0 - WITHIN) * prior.max.width && d.length >= (1.0 - WITHIN) * prior.max.length;
@@ -439,6 +512,9 @@ fn at_footprint_bound(b: &Box3d, prior: &ClassPrior) -> bool {
         d.width <= (1.0 + WITHIN) * prior.min.width && d.length <= (1.0 + WITHIN) * prior.min.length;
     largest || smallest
 }
+
+/// How near a size must come to a bound of the class prior to count as at it (relative).
+const FOOTPRINT_BOUND_WITHIN: f64 = 0.01;
 
 /// How far a track's ground contacts moved, and how far they lie from the camera: the largest distance between
 /// the medians (world `x`, `z`) of any two runs of [`DRIFT_WINDOW`] consecutive `guesses`, and the median
@@ -589,13 +665,23 @@ fn smoothed(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
         .collect()
 }
 
-/// The yaw of the direction of travel around position `i` (±3 positions), when it moved at least 0.5 m there.
-fn motion_yaw(points: &[Point2<f64>], i: usize) -> Option<f64> {
-    let a = points[i.saturating_sub(3)];
-    let b = points[(i + 3).min(points.len() - 1)];
+/// The yaw of the direction of travel around position `i` (± `half_window` positions), when it moved at least
+/// `min_m` metres there.
+fn motion_yaw(points: &[Point2<f64>], i: usize, half_window: usize, min_m: f64) -> Option<f64> {
+    let a = points[i.saturating_sub(half_window)];
+    let b = points[(i + half_window).min(points.len() - 1)];
     let d = b - a;
-    (d.norm() >= 0.5).then(|| (-d.y).atan2(d.x))
+    (d.norm() >= min_m).then(|| (-d.y).atan2(d.x))
 }
+
+/// The positions either side of a state over which a trajectory's direction of travel is taken when its boxes
+/// are checked against it, and the distance it must have covered there.
+const HEADING_HALF_WINDOW: usize = 5;
+const HEADING_MIN_TRAVEL_M: f64 = 1.0;
+
+/// The share of a trajectory's frames whose boxes must stand across its direction of travel for the refit along
+/// it.
+const ACROSS_TRACK_SHARE: f64 = 0.2;
 
 /// Makes the yaws of consecutive states continuous (no jumps of more than π/2: the box is symmetric under π).
 fn unwrap_yaws(v: &mut [f64], states: usize) {

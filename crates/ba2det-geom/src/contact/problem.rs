@@ -10,7 +10,8 @@
 //!   acceleration, each divided by its standard deviation;
 //! - the size prior in log space;
 //! - static model, optionally: `sin(yaw − road yaw)`, a weak pull towards the direction of the road, and each
-//!   cluster point's distance outside the box's footprint (Cauchy-weighted by default, [`PointLoss`]).
+//!   cluster point's distance outside the box's footprint (Cauchy-weighted by default, [`PointLoss`]);
+//! - moving model, optionally, per state: `sin(yaw − heading)`, a pull towards a given direction of travel.
 //!
 //! Jacobians are central differences per block (a block touches at most three states and the size), the normal
 //! equations are dense (`3S + 3` unknowns: at most a few hundred) and solved by Cholesky.
@@ -18,7 +19,8 @@
 use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
 
 use super::PointLoss;
-use crate::{Box2d, Box3d, Dimensions, PinholeCamera, Plane};
+use crate::boxfit::silhouette_box;
+use crate::{Box2d, Box3d, Cabin, Dimensions, PinholeCamera, Plane};
 
 /// One 2D box of the track, with the pose of its frame.
 #[derive(Debug, Clone)]
@@ -42,6 +44,8 @@ pub(super) struct Observation {
 pub(super) struct MotionPrior {
     pub accel: f64,
     pub yaw_rate: f64,
+    /// Yaw change per metre travelled (0: the yaw rate's σ does not depend on the speed).
+    pub turn: f64,
     pub yaw_accel: f64,
     pub lateral: f64,
 }
@@ -63,11 +67,20 @@ pub(super) struct Problem<'a> {
     pub silhouette: [f64; 2],
     /// Vehicle outline: clearance (m) and wheel inset (fraction of the length); `[0, 0]` the plain box.
     pub outline: [f64; 2],
+    /// The vehicle's cabin in the outline ([`crate::boxfit::AgreementConfig::cabin`]).
+    pub cabin: Cabin,
+    /// Pixels off every edge of the scaled projection ([`crate::boxfit::AgreementConfig::edge_inset_px`]).
+    pub edge_inset: f64,
     pub huber: f64,
     /// Yaw of the road (the camera's direction of travel): the static model's yaw is pulled towards it modulo π.
     pub road_yaw: Option<f64>,
     /// Standard deviation of that pull, on `sin(yaw − road_yaw)`.
     pub road_yaw_sigma: f64,
+    /// Moving model, per state: a direction of travel the state's yaw is pulled towards modulo π
+    /// (`sin(yaw − heading)`, standard deviation [`Self::heading_sigma`]); empty or `None`: no pull.
+    pub headings: Vec<Option<f64>>,
+    /// Standard deviation of the pull towards [`Self::headings`].
+    pub heading_sigma: f64,
     /// The object's cluster points in bird's-eye view `(x, z)` (static model): each should lie inside the box's
     /// footprint.
     pub points: Vec<(f64, f64)>,
@@ -77,6 +90,9 @@ pub(super) struct Problem<'a> {
     pub point_loss: PointLoss,
 }
 
+/// Standard deviation of the yaw rate of a standing object, rad/s ([`MotionPrior::turn`]).
+const STANDING_YAW_RATE: f64 = 0.02;
+
 /// A residual block: which unknowns it reads.
 #[derive(Debug, Clone, Copy)]
 enum Block {
@@ -85,6 +101,7 @@ enum Block {
     Accel(usize),
     Size,
     RoadYaw,
+    Heading(usize),
     Points,
 }
 
@@ -122,7 +139,7 @@ impl Problem<'_> {
     pub fn projection(&self, o: &Observation, b: &Box3d) -> Option<Box2d> {
         let [sw, sh] = self.silhouette;
         // The ratio shrinks the box itself where it is truncated, its projection elsewhere.
-        let (b, [pw, ph]) = if o.truncated {
+        let (b, scale) = if o.truncated {
             let d = b.dimensions;
             let dims = Dimensions::new(sh * d.height, sw * d.width, sw * d.length);
             (Box3d::from_center(b.center(), dims, b.yaw), [1.0, 1.0])
@@ -131,7 +148,7 @@ impl Problem<'_> {
         };
         let mut lo = [f64::INFINITY; 2];
         let mut hi = [f64::NEG_INFINITY; 2];
-        for c in b.outline_points(self.outline[0], self.outline[1]) {
+        for c in b.outline_points(self.outline[0], self.outline[1], &self.cabin) {
             let p = o.rotation * c.coords + o.translation;
             if p.z + self.camera.offset.z < 0.5 {
                 return None;
@@ -140,9 +157,8 @@ impl Problem<'_> {
             lo = [lo[0].min(u), lo[1].min(w)];
             hi = [hi[0].max(u), hi[1].max(w)];
         }
-        let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
-        let (hw, hh) = (0.5 * pw * (hi[0] - lo[0]), 0.5 * ph * (hi[1] - lo[1]));
-        Some(Box2d::new(cx - hw, cy - hh, cx + hw, cy + hh))
+        let outline = Box2d::new(lo[0], lo[1], hi[0], hi[1]);
+        Some(silhouette_box(&outline, scale, self.edge_inset))
     }
 
     /// Edge errors of observation `o` under `v`, pixels (bounding edges clamped at 0 on their free side).
@@ -175,6 +191,14 @@ impl Problem<'_> {
         if self.road_yaw.is_some() {
             blocks.push(Block::RoadYaw);
         }
+        blocks.extend(
+            self.headings
+                .iter()
+                .enumerate()
+                .take(self.states())
+                .filter(|(_, h)| h.is_some())
+                .map(|(s, _)| Block::Heading(s)),
+        );
         if !self.points.is_empty() && self.states() == 1 {
             blocks.push(Block::Points);
         }
@@ -195,6 +219,7 @@ impl Problem<'_> {
             Block::Accel(s) => [state(s - 1), state(s), state(s + 1)].concat(),
             Block::Size => vec![k, k + 1, k + 2],
             Block::RoadYaw => vec![2],
+            Block::Heading(s) => vec![3 * s + 2],
             Block::Points => vec![0, 1, 2, k + 1, k + 2],
         }
     }
@@ -213,7 +238,14 @@ impl Problem<'_> {
                 // Heading (cos, −sin) in (x, z); its normal (sin, cos).
                 let lateral = (dx * yaw.sin() + dz * yaw.cos()) / dt;
                 let rate = (v[3 * (s + 1) + 2] - yaw) / dt;
-                vec![lateral / m.lateral, rate / m.yaw_rate]
+                // A car turns only while it moves: the yaw rate's σ shrinks with the speed.
+                let rate_sigma = if m.turn > 0.0 {
+                    let speed = dx.hypot(dz) / dt;
+                    m.yaw_rate.min(m.turn * speed + STANDING_YAW_RATE)
+                } else {
+                    m.yaw_rate
+                };
+                vec![lateral / m.lateral, rate / rate_sigma]
             }
             Block::Accel(s) => {
                 let Some(m) = self.motion else {
@@ -240,6 +272,12 @@ impl Problem<'_> {
                     return vec![0.0];
                 };
                 vec![(v[2] - road).sin() / self.road_yaw_sigma]
+            }
+            Block::Heading(s) => {
+                let Some(Some(heading)) = self.headings.get(s) else {
+                    return vec![0.0];
+                };
+                vec![(v[3 * s + 2] - heading).sin() / self.heading_sigma]
             }
             Block::Points => {
                 let (x, z, yaw) = (v[0], v[1], v[2]);

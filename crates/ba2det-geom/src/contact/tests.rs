@@ -4,7 +4,9 @@ use super::*;
 use crate::boxfit::{AgreementConfig, BoxFitConfig, ClassPrior};
 use crate::iou::bev_iou;
 use crate::pose::{CameraFromWorld, angle_distance, angle_distance_mod_pi};
-use crate::{Box3d, Dimensions, PinholeCamera, Plane, ReconstructedFrame, Reconstruction, ScaleSource};
+use crate::{
+    Box3d, Cabin, Dimensions, PinholeCamera, Plane, ReconstructedFrame, Reconstruction, ScaleSource,
+};
 
 fn car_prior() -> ClassPrior {
     *BoxFitConfig::default().prior("Car").unwrap()
@@ -189,6 +191,77 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
         "median BEV IoU {median:.3} over {} frames",
         ious.len()
     );
+    // With every bottom edge hidden by a nearer object no box shows where it meets the road: no trajectory.
+    let hidden: Vec<ContactObservation> = obs
+        .iter()
+        .map(|o| ContactObservation {
+            hidden_edges: [false, false, false, true],
+            ..*o
+        })
+        .collect();
+    let fit = fit_track(
+        &r,
+        &hidden,
+        &[],
+        &car_prior(),
+        &AgreementConfig::default(),
+        &ContactConfig::default(),
+    );
+    assert!(
+        !fit.as_ref().is_ok_and(|f| f.motion == ContactMotion::Moving),
+        "{fit:?}"
+    );
+}
+
+/// A parked car whose bottom edges are all hidden by nearer objects is placed from its other edges and the size
+/// prior, and kept only when its boxes agree at least `hidden_bottom_min_agreement`.
+#[test]
+fn a_parked_car_without_a_visible_ground_contact_needs_the_higher_agreement() {
+    let r = drive(30, 1.0);
+    let truth = on_road(3.5, 22.0, Dimensions::new(1.45, 1.65, 4.2), 1.6);
+    let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
+    let obs: Vec<ContactObservation> = observations(&r, &boxes)
+        .into_iter()
+        .map(|o| ContactObservation {
+            hidden_edges: [false, false, false, true],
+            ..o
+        })
+        .collect();
+    // Its cluster: points on the body (with boxes that show it only in part, they are what allows a candidate).
+    let points: Vec<Point3<f64>> = (0..30)
+        .map(|i| {
+            let (a, b) = ((i % 6) as f64 / 5.0 - 0.5, (i / 6) as f64 / 4.0 - 0.5);
+            let d = truth.dimensions;
+            let local = Vector3::new(0.8 * a * d.length, -0.5 * d.height, 0.8 * b * d.width);
+            truth.bottom_center + crate::pose::rotation_about_y(truth.yaw) * local
+        })
+        .collect();
+    let fit = |hidden_bottom_min_agreement: f64| {
+        let config = ContactConfig {
+            hidden_bottom_min_agreement,
+            ..ContactConfig::default()
+        };
+        fit_track(
+            &r,
+            &obs,
+            &points,
+            &car_prior(),
+            &AgreementConfig::default(),
+            &config,
+        )
+    };
+    let kept = fit(ContactConfig::default().hidden_bottom_min_agreement).unwrap_or_else(|e| panic!("{e:?}"));
+    assert_eq!(kept.motion, ContactMotion::Static);
+    assert_eq!(kept.ground_contacts, 0);
+    assert!(kept.agreement >= 0.9, "agreement {}", kept.agreement);
+    let iou = bev_iou(&kept.boxes_in_world[0].1, &truth);
+    assert!(iou > 0.6, "BEV IoU {iou:.3}");
+    // Above what the boxes reach: no static box, and no trajectory without a ground contact.
+    let rejected = fit(kept.agreement + 0.001);
+    assert!(
+        matches!(rejected, Err(ContactRejection::Disagrees { .. })),
+        "{rejected:?}"
+    );
 }
 
 #[test]
@@ -211,7 +284,7 @@ fn an_oncoming_car_whose_2d_boxes_end_at_its_tyres_is_placed_right_with_the_vehi
         .filter_map(|(f, b)| {
             let pose = r.camera_from_world(*f)?.relabel();
             let in_camera = b.transformed(&pose);
-            let bbox = in_camera.project_outline_to_image(&r.camera, clearance, inset)?;
+            let bbox = in_camera.project_outline_to_image(&r.camera, clearance, inset, &Cabin::default())?;
             (in_camera.center().z < 50.0).then_some(ContactObservation {
                 frame: *f,
                 bbox,
@@ -470,9 +543,13 @@ fn a_truncated_box_is_shrunk_in_3d_which_matches_the_2d_ratio_at_a_distance() {
         log_max: [5.0; 3],
         silhouette,
         outline: [0.17, 0.19],
+        cabin: Cabin::default(),
+        edge_inset: 0.0,
         huber: 2.0,
         road_yaw: None,
         road_yaw_sigma: 1.0,
+        headings: Vec::new(),
+        heading_sigma: 1.0,
         points: Vec::new(),
         point_sigma: 1.0,
         point_loss: PointLoss::Cauchy,
@@ -515,5 +592,111 @@ fn a_truncated_box_is_shrunk_in_3d_which_matches_the_2d_ratio_at_a_distance() {
     assert!(
         moved_2d > 2.0 * moved_3d,
         "2D shrink moved it {moved_2d:.1} px, 3D {moved_3d:.1} px"
+    );
+}
+
+/// A car in the next lane that queues beside the camera through a stop: the same view frame after frame. Its 2D
+/// boxes are a rounder silhouette than the fit's model (the renderer's cabin, half a pixel inside), and a turned,
+/// wider box explains them as well as the true one. The trajectory is refitted along its own direction of travel
+/// and keeps the true heading; with the refit off the boxes turn while the car slows down and stand across the
+/// track through the stop. And a car that really turns keeps its turn: its boxes follow its track.
+#[test]
+fn a_car_queued_beside_the_camera_is_refitted_along_its_track() {
+    // 0.3 m per frame for 20 frames, standing for 30, 0.3 m per frame for 30 again.
+    let travel = |f: usize| 0.3 * (f.min(20) + f.saturating_sub(50).min(30)) as f64;
+    let mut r = drive(80, 0.0);
+    for (f, frame) in r.frames.iter_mut().enumerate() {
+        let world_from_camera = Isometry3::translation(0.0, 0.0, travel(f));
+        frame.camera_from_world = Some(CameraFromWorld::from_isometry(world_from_camera.inverse()));
+    }
+    let dims = Dimensions::new(1.41, 1.60, 4.27);
+    let heading = -std::f64::consts::FRAC_PI_2;
+    let beside: Vec<(usize, Box3d)> = (0..80)
+        .map(|f| (f, on_road(-3.32, travel(f) + 8.45, dims, heading)))
+        .collect();
+    // Annotated as the renderer's silhouette: the cabin's outline, half a pixel inside.
+    let rendered = |boxes: &[(usize, Box3d)]| -> Vec<ContactObservation> {
+        boxes
+            .iter()
+            .filter_map(|(f, b)| {
+                let pose = r.camera_from_world(*f)?.relabel();
+                let p = b.transformed(&pose).project_outline_to_image(
+                    &r.camera,
+                    0.17,
+                    0.19,
+                    &Cabin::RENDERED_CAR,
+                )?;
+                let bbox = crate::Box2d::new(p.x1 + 0.5, p.y1 + 0.5, p.x2 - 0.5, p.y2 - 0.5);
+                (!bbox.touches_border(1242.0, 375.0, 3.0)).then_some(ContactObservation {
+                    frame: *f,
+                    bbox,
+                    occluded: false,
+                    hidden_edges: [false; 4],
+                })
+            })
+            .collect()
+    };
+    // The fit's model: the outline scaled by the silhouette ratio, as the synthetic configs have it.
+    let agreement = AgreementConfig {
+        silhouette_scale: [0.964, 0.967],
+        outline: [0.17, 0.19],
+        ..AgreementConfig::default()
+    };
+    let fit = |boxes: &[(usize, Box3d)], config: &ContactConfig| {
+        fit_track(&r, &rendered(boxes), &[], &car_prior(), &agreement, config)
+            .unwrap_or_else(|e| panic!("{e:?}"))
+    };
+    // Share of the frames whose box stands more than 20° off the truth's yaw (modulo π).
+    let off_share = |f: &ContactFit, truth: &[(usize, Box3d)]| {
+        let off = f
+            .boxes_in_world
+            .iter()
+            .filter(|(frame, b)| angle_distance_mod_pi(b.yaw, truth[*frame].1.yaw) > 20f64.to_radians())
+            .count();
+        off as f64 / f.boxes_in_world.len() as f64
+    };
+    let refitted = fit(&beside, &ContactConfig::default());
+    assert_eq!(refitted.motion, ContactMotion::Moving);
+    let off = off_share(&refitted, &beside);
+    assert!(off < 0.1, "{:.0} % of the boxes across the track", 100.0 * off);
+    let right = refitted
+        .boxes_in_world
+        .iter()
+        .filter(|(frame, b)| bev_iou(b, &beside[*frame].1) > 0.5)
+        .count();
+    assert!(
+        right * 10 >= 9 * refitted.boxes_in_world.len(),
+        "{right} boxes right"
+    );
+    let free = fit(
+        &beside,
+        &ContactConfig {
+            along_road_tolerance: 0.0,
+            ..ContactConfig::default()
+        },
+    );
+    let free_off = off_share(&free, &beside);
+    assert!(
+        free_off > 0.3,
+        "without the refit {:.0} % across",
+        100.0 * free_off
+    );
+
+    // A car that turns off across the camera's path ahead (a quarter circle of 12 m radius, at 2.4 m/s) keeps its
+    // turn.
+    let turning: Vec<(usize, Box3d)> = (0..80)
+        .map(|f| {
+            let a = (f as f64 / 79.0) * std::f64::consts::FRAC_PI_2;
+            let (x, z) = (12.0 * (1.0 - a.cos()), 24.0 + 12.0 * a.sin());
+            (f, on_road(x - 6.0, z, dims, heading + a))
+        })
+        .collect();
+    let turned = fit(&turning, &ContactConfig::default());
+    assert_eq!(turned.motion, ContactMotion::Moving);
+    let turned_off = off_share(&turned, &turning);
+    assert!(
+        turned_off < 0.2,
+        "{:.0} % of the turning car's boxes off",
+        100.0 * turned_off
     );
 }

@@ -164,6 +164,28 @@ pub struct PseudoLabels {
     pub contacts: Vec<Option<ContactFit>>,
 }
 
+/// The ground-contact observation of `label` in frame `frame`: marked occluded at KITTI occlusion levels 1 and
+/// 2, its edges inside the boxes of nearer objects among `others` hidden ([`hidden_edges`]) unless the label says
+/// it is fully visible (level 0) and `visible_flag_clears_edges`.
+pub(crate) fn contact_observation<'a>(
+    frame: usize,
+    label: &KittiObject,
+    others: impl IntoIterator<Item = &'a ba2det_geom::Box2d>,
+    visible_flag_clears_edges: bool,
+) -> ContactObservation {
+    let visible = label.occluded == 0 && visible_flag_clears_edges;
+    ContactObservation {
+        frame,
+        bbox: label.bbox,
+        occluded: matches!(label.occluded, 1 | 2),
+        hidden_edges: if visible {
+            [false; 4]
+        } else {
+            hidden_edges(&label.bbox, others, 2.0)
+        },
+    }
+}
+
 fn is_dont_care(object: &KittiObject) -> bool {
     object.class == ObjectClass::DontCare
 }
@@ -254,12 +276,12 @@ pub fn pseudo_label(
                             .enumerate()
                             .filter(|(k, _)| *k != b.box_index)
                             .map(|(_, l)| &l.object.bbox);
-                        Some(ContactObservation {
-                            frame: b.frame,
-                            bbox: label.bbox,
-                            occluded: matches!(label.occluded, 1 | 2),
-                            hidden_edges: hidden_edges(&label.bbox, others, 2.0),
-                        })
+                        Some(contact_observation(
+                            b.frame,
+                            label,
+                            others,
+                            config.contact.visible_flag_clears_edges,
+                        ))
                     })
                     .collect();
                 let points: Vec<nalgebra::Point3<f64>> = object

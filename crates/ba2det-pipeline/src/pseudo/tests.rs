@@ -334,3 +334,24 @@ fn an_estimated_prior_matches_the_hidden_sizes_and_gives_its_class_complete_boxe
         "{err}"
     );
 }
+
+/// A car in the next lane whose box touches the box of the van ahead (which reaches lower in the image): its right
+/// and bottom edges lie inside the van's box and count as hidden, unless the label says the car is fully visible.
+#[test]
+fn a_fully_visible_label_keeps_the_edges_a_nearer_box_overlaps() {
+    use ba2det_geom::Box2d;
+    let van = Box2d::new(434.0, 45.0, 751.0, 374.0);
+    let mut car = KittiObject::new_2d(ObjectClass::Car, Box2d::new(144.0, 193.0, 436.0, 341.0));
+    car.occluded = 0;
+    let observed = |car: &KittiObject, trust: bool| run::contact_observation(7, car, [&van], trust);
+    let visible = observed(&car, true);
+    assert_eq!(visible.hidden_edges, [false; 4]);
+    assert!(!visible.occluded);
+    assert_eq!(visible.frame, 7);
+    // The same box with the flag not trusted (a detector that writes 0 everywhere), or marked partly occluded.
+    assert_eq!(observed(&car, false).hidden_edges, [false, false, true, true]);
+    car.occluded = 1;
+    let partly = observed(&car, true);
+    assert_eq!(partly.hidden_edges, [false, false, true, true]);
+    assert!(partly.occluded);
+}
