@@ -13,9 +13,14 @@
 //!      │     agrees with the 2D boxes (trimmed mean IoU ≥ static_min_agreement) ─▶ ContactMotion::Static
 //!      │
 //!      └─ otherwise the moving model: one pose per frame + one size, with a constant-velocity / turn-rate
-//!         prior and no sideways slip (the car moves along its heading) ─▶ ContactMotion::Moving
+//!         prior (no turning while standing) and no sideways slip (the car moves along its heading); boxes
+//!         standing across the trajectory's own direction of travel are refitted along it ─▶ ContactMotion::Moving
 //!            (heading from motion once the track travelled min_heading_travel_m)
 //! ```
+//!
+//! A track none of whose boxes shows where it meets the road (every bottom hidden, occluded or at the border)
+//! rests on the size prior for its distance: its static box must agree better (`hidden_bottom_min_agreement`)
+//! and may not need the class's largest length, and it gets no trajectory.
 //!
 //! The decision is made per track, not per frame: a track whose boxes one static box explains is static; a
 //! moving object gets a smooth, metric trajectory. Edges touching the image border (truncated), edges inside the

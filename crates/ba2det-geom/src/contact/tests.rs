@@ -67,6 +67,17 @@ fn observations(r: &Reconstruction, boxes: &[(usize, Box3d)]) -> Vec<ContactObse
         .collect()
 }
 
+/// A camera over the same road as [`drive`], straight along +z, `travel(f)` metres from the start in frame `f`
+/// (stop and go).
+fn drive_along(frames: usize, travel: impl Fn(usize) -> f64) -> Reconstruction {
+    let mut r = drive(frames, 0.0);
+    for (f, frame) in r.frames.iter_mut().enumerate() {
+        let world_from_camera = Isometry3::translation(0.0, 0.0, travel(f));
+        frame.camera_from_world = Some(CameraFromWorld::from_isometry(world_from_camera.inverse()));
+    }
+    r
+}
+
 fn on_road(x: f64, z: f64, dims: Dimensions, yaw: f64) -> Box3d {
     Box3d::new(Point3::new(x, 1.65, z), dims, yaw)
 }
@@ -162,15 +173,17 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
         })
         .collect();
     let obs = observations(&r, &truth);
-    let fit = fit_track(
-        &r,
-        &obs,
-        &[],
-        &car_prior(),
-        &AgreementConfig::default(),
-        &ContactConfig::default(),
-    )
-    .unwrap_or_else(|e| panic!("{e:?}"));
+    let fit_default = |obs: &[ContactObservation]| {
+        fit_track(
+            &r,
+            obs,
+            &[],
+            &car_prior(),
+            &AgreementConfig::default(),
+            &ContactConfig::default(),
+        )
+    };
+    let fit = fit_default(&obs).unwrap_or_else(|e| panic!("{e:?}"));
     assert_eq!(fit.motion, ContactMotion::Moving);
     assert!(!fit.yaw_modulo_pi, "travelled {:.1} m", fit.travel_m);
     let mut ious = Vec::new();
@@ -199,14 +212,7 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
             ..*o
         })
         .collect();
-    let fit = fit_track(
-        &r,
-        &hidden,
-        &[],
-        &car_prior(),
-        &AgreementConfig::default(),
-        &ContactConfig::default(),
-    );
+    let fit = fit_default(&hidden);
     assert!(
         !fit.as_ref().is_ok_and(|f| f.motion == ContactMotion::Moving),
         "{fit:?}"
@@ -401,11 +407,7 @@ fn the_edges_a_nearer_box_covers_are_the_hidden_ones() {
 fn a_car_queued_ahead_that_moves_with_the_camera_gets_no_static_box() {
     // 0.2 m per frame for 20 frames, standing for 40, 0.2 m per frame for 20 again: 8 m in all.
     let travel = |f: usize| 0.2 * (f.min(20) + f.saturating_sub(60).min(20)) as f64;
-    let mut r = drive(80, 0.0);
-    for (f, frame) in r.frames.iter_mut().enumerate() {
-        let world_from_camera = Isometry3::translation(0.0, 0.0, travel(f));
-        frame.camera_from_world = Some(CameraFromWorld::from_isometry(world_from_camera.inverse()));
-    }
+    let r = drive_along(80, travel);
     let dims = Dimensions::new(1.5, 1.7, 4.0);
     let ahead: Vec<(usize, Box3d)> = (0..80)
         .map(|f| {
@@ -604,11 +606,7 @@ fn a_truncated_box_is_shrunk_in_3d_which_matches_the_2d_ratio_at_a_distance() {
 fn a_car_queued_beside_the_camera_is_refitted_along_its_track() {
     // 0.3 m per frame for 20 frames, standing for 30, 0.3 m per frame for 30 again.
     let travel = |f: usize| 0.3 * (f.min(20) + f.saturating_sub(50).min(30)) as f64;
-    let mut r = drive(80, 0.0);
-    for (f, frame) in r.frames.iter_mut().enumerate() {
-        let world_from_camera = Isometry3::translation(0.0, 0.0, travel(f));
-        frame.camera_from_world = Some(CameraFromWorld::from_isometry(world_from_camera.inverse()));
-    }
+    let r = drive_along(80, travel);
     let dims = Dimensions::new(1.41, 1.60, 4.27);
     let heading = -std::f64::consts::FRAC_PI_2;
     let beside: Vec<(usize, Box3d)> = (0..80)
