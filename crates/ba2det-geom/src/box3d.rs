@@ -229,7 +229,8 @@ impl Box3d {
         let belt = cabin.belt.clamp(0.0, 1.0).max(clearance / h.max(1e-9)) * h;
         let body = (0.5 * w - cabin.body_side_inset_m).max(0.0);
         let roof_side = (0.5 * w - cabin.roof_side_inset_m).max(0.0);
-        // The roof's ends: the front (+x) one set back by `front`, the rear one by `rear` (at least a sliver long).
+        // The roof's ends: the front (+x) one set back by `front`, the rear one by `rear`; insets that overlap are
+        // cut back equally (a roof of no length, never one turned inside out).
         let (front, rear) = (cabin.front.clamp(0.0, 1.0), cabin.rear.clamp(0.0, 1.0));
         let spare = (1.0 - front - rear).min(0.0) * 0.5;
         let roof = [0.5 * l - (front + spare) * l, -(0.5 * l - (rear + spare) * l)];
