@@ -106,6 +106,13 @@ pub struct ContactConfig {
     /// alone, and a longer box farther or a shorter one nearer explains slivers between occluders as well. 0
     /// switches the agreement test off.
     pub hidden_bottom_min_agreement: f64,
+    /// A box (static) or trajectory (moving) is rejected when, in more than this share of the track's frames, it
+    /// lies mostly beside its 2D box as seen from the camera: less than half of the box's horizontal angle range
+    /// is covered by the box's. This scores the frames the trimmed 2D IoU leaves out, boxes cut off by the image
+    /// border and boxes that reach behind the camera: a car that drives beside the ego car is seen whole while
+    /// the ego car stands, and cut off while both drive, where a static box left behind is passed. 1 switches
+    /// the test off.
+    pub max_contradicted_share: f64,
     /// Trajectories faster than this anywhere are dropped, m/s.
     pub max_speed_mps: f64,
     /// Objects whose initial ground contact is farther than this are not fitted, metres.
@@ -165,6 +172,7 @@ impl Default for ContactConfig {
             static_max_contact_drift: 0.3,
             reject_at_footprint_bound: true,
             hidden_bottom_min_agreement: 0.9,
+            max_contradicted_share: 0.1,
             max_speed_mps: 40.0,
             max_distance_m: 80.0,
             max_iterations: 30,
@@ -180,7 +188,7 @@ impl ContactConfig {
     pub fn validate(&self) -> Result<(), GeometryError> {
         let positive = |v: f64| v > 0.0;
         let unit = |v: f64| (0.0..=1.0).contains(&v);
-        let checks: [(&'static str, f64, bool); 25] = [
+        let checks: [(&'static str, f64, bool); 26] = [
             (
                 "contact point_sigma_m (> 0)",
                 self.point_sigma_m,
@@ -245,6 +253,11 @@ impl ContactConfig {
                 "contact hidden_bottom_min_agreement (in [0, 1])",
                 self.hidden_bottom_min_agreement,
                 unit(self.hidden_bottom_min_agreement),
+            ),
+            (
+                "contact max_contradicted_share (in [0, 1])",
+                self.max_contradicted_share,
+                unit(self.max_contradicted_share),
             ),
             (
                 "contact static_min_agreement (in [0, 1])",

@@ -338,7 +338,8 @@ pub fn fit_track(
     } else {
         config.static_min_agreement
     };
-    let static_agrees = static_agreement.is_some_and(|a| a >= static_min_agreement);
+    let static_agrees = static_agreement.is_some_and(|a| a >= static_min_agreement)
+        && contradicted_share(&problem, &static_boxes) <= config.max_contradicted_share;
     if !drifting && !static_oversized && static_agrees {
         return Ok(ContactFit {
             motion: ContactMotion::Static,
@@ -484,6 +485,8 @@ pub fn fit_track(
         return Err(rejection(None));
     }
     let moving_oversized = boxes.first().is_some_and(|(_, b)| oversized(b));
+    let moving_agreement =
+        moving_agreement.filter(|_| contradicted_share(&problem, &boxes) <= config.max_contradicted_share);
     match moving_agreement {
         Some(a) if a >= config.moving_min_agreement && moving_oversized => {
             Err(ContactRejection::AtFootprintBound)
@@ -697,6 +700,37 @@ fn unwrap_yaws(v: &mut [f64], states: usize) {
         v[3 * i + 2] = yaw;
     }
 }
+
+/// Share of the observations of `problem` whose 2D box the per-frame boxes (one per observation) contradict: less
+/// than [`BEARING_COVERAGE`] of the 2D box's horizontal angle range, seen from the camera, lies within the 3D box's.
+/// Every observation counts, those cut off by the image border and those where the box reaches behind the camera
+/// included; an occluded or truncated 2D box shows part of the object, which a right box still covers.
+fn contradicted_share(problem: &Problem<'_>, boxes: &[(usize, Box3d)]) -> f64 {
+    let k = &problem.camera.intrinsics;
+    let offset = problem.camera.offset;
+    let in_camera = |o: &Observation, p: &Point3<f64>| o.rotation * p.coords + o.translation + offset;
+    let contradicted = boxes
+        .iter()
+        .zip(&problem.observations)
+        .filter(|((_, b), o)| {
+            let c = in_camera(o, &b.center());
+            let reference = c.x.atan2(c.z);
+            let (lo, hi) = b.corners().iter().fold((0.0f64, 0.0f64), |(lo, hi), p| {
+                let p = in_camera(o, p);
+                let d = crate::pose::wrap_angle(p.x.atan2(p.z) - reference);
+                (lo.min(d), hi.max(d))
+            });
+            let seen = [(o.bbox.x1 - k.cx) / k.fx, (o.bbox.x2 - k.cx) / k.fx].map(f64::atan);
+            let covered = (seen[1].min(reference + hi) - seen[0].max(reference + lo)).max(0.0);
+            covered < BEARING_COVERAGE * (seen[1] - seen[0])
+        })
+        .count();
+    contradicted as f64 / problem.observations.len().max(1) as f64
+}
+
+/// The share of a 2D box's horizontal angle range its 3D box must cover not to contradict it
+/// ([`contradicted_share`]).
+const BEARING_COVERAGE: f64 = 0.5;
 
 /// Trimmed mean 2D IoU of per-frame boxes (one per observation of `problem`) with their annotated boxes, scored
 /// as [`crate::boxfit::box_agreement`] scores one box — border-touching boxes skipped, the lowest

@@ -20,7 +20,10 @@
 //!
 //! A track none of whose boxes shows where it meets the road (every bottom hidden, occluded or at the border)
 //! rests on the size prior for its distance: its static box must agree better (`hidden_bottom_min_agreement`)
-//! and may not need the class's largest length, and it gets no trajectory.
+//! and may not need the class's largest length, and it gets no trajectory. Either model is also checked against
+//! the boxes the 2D IoU leaves out (cut off by the image border, or where the box reaches behind the camera): one
+//! that lies mostly beside them, as seen from the camera, in more than `max_contradicted_share` of the frames is
+//! rejected (a car beside the ego car that drives along with it, cut off while both drive).
 //!
 //! The decision is made per track, not per frame: a track whose boxes one static box explains is static; a
 //! moving object gets a smooth, metric trajectory. Edges touching the image border (truncated), edges inside the

@@ -698,3 +698,51 @@ fn a_car_queued_beside_the_camera_is_refitted_along_its_track() {
         100.0 * turned_off
     );
 }
+
+#[test]
+fn a_car_beside_the_camera_cut_off_while_both_drive_contradicts_a_static_box() {
+    // The camera stands for 50 frames, then drives 0.3 m per frame; the car beside it goes with it, a little
+    // slower, so that its bottom leaves the image as soon as both drive (as on jam 903, track 42).
+    let travel = |f: usize| 0.3 * f.saturating_sub(50) as f64;
+    let r = drive_along(90, travel);
+    let dims = Dimensions::new(1.5, 1.6, 4.4);
+    let heading = -std::f64::consts::FRAC_PI_2;
+    let beside: Vec<(usize, Box3d)> = (0..90)
+        .map(|f| {
+            let z = 8.3 + 0.9 * travel(f);
+            (f, on_road(-3.4, z, dims, heading))
+        })
+        .collect();
+    let seen = observations(&r, &beside);
+    let (width, height) = (f64::from(r.camera.width), f64::from(r.camera.height));
+    let cut = seen
+        .iter()
+        .filter(|o| o.bbox.touches_border(width, height, 3.0))
+        .count();
+    assert!(
+        seen.len() >= 85 && cut >= 30,
+        "{} boxes, {cut} cut off",
+        seen.len()
+    );
+    let fit =
+        |config: &ContactConfig| fit_track(&r, &seen, &[], &car_prior(), &AgreementConfig::default(), config);
+    // Without the test the boxes cut off are not scored: the stand explains the rest, and one box stays behind
+    // where the car stood while the camera passes it.
+    let unchecked = fit(&ContactConfig {
+        max_contradicted_share: 1.0,
+        ..ContactConfig::default()
+    })
+    .unwrap_or_else(|e| panic!("{e:?}"));
+    assert_eq!(unchecked.motion, ContactMotion::Static);
+    assert!(bev_iou(&unchecked.boxes_in_world[0].1, &beside[89].1) < 0.1);
+    // With it the static box contradicts the boxes cut off, and the car gets a trajectory that goes along.
+    let checked = fit(&ContactConfig::default()).unwrap_or_else(|e| panic!("{e:?}"));
+    assert_eq!(checked.motion, ContactMotion::Moving);
+    let right = checked
+        .boxes_in_world
+        .iter()
+        .filter(|(frame, b)| bev_iou(b, &beside[*frame].1) > 0.5)
+        .count();
+    let n = checked.boxes_in_world.len();
+    assert!(right * 10 >= 8 * n, "{right} of {n} right");
+}
