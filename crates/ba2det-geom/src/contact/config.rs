@@ -32,6 +32,12 @@ pub struct ContactConfig {
     /// at the cost of precision (README, "How the defaults were chosen"). Turn it on for annotations whose
     /// occlusion field was filled in (KITTI's own).
     pub visible_flag_clears_edges: bool,
+    /// Whether a box marked occluded (KITTI occlusion level 1 or 2) whose one side edge lies inside the box of a
+    /// nearer object ([`super::hidden_edges`]) and whose other does not keeps that other edge as the object's own.
+    /// Off, both side edges of an occluded box only bound the projection, which leaves a car seen as a sliver
+    /// beside the car that hides it free to slide sideways. On, one occluder is assumed: where a second one with
+    /// no 2D box (a pole, a wall) hides the other side too, that side is taken for the object's own.
+    pub occluded_keeps_free_side: bool,
     /// Standard deviation of a cluster point's distance outside the static box's footprint, metres.
     pub point_sigma_m: f64,
     /// How a point's distance outside the footprint costs ([`PointLoss`]).
@@ -149,6 +155,7 @@ impl Default for ContactConfig {
             min_clear_boxes: 3,
             min_points_for_occluded: 20,
             visible_flag_clears_edges: false,
+            occluded_keeps_free_side: true,
             point_sigma_m: 0.15,
             point_loss: PointLoss::Cauchy,
             min_box_height_px: 8.0,

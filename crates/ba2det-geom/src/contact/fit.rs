@@ -225,12 +225,17 @@ pub fn fit_track(
                     translation: iso.translation.vector,
                     bbox: b,
                     // An occluder hides a side of the object far more often than its top or bottom.
-                    bound_only: [
-                        border[0] || o.occluded || o.hidden_edges[0],
-                        border[1] || o.hidden_edges[1],
-                        border[2] || o.occluded || o.hidden_edges[2],
-                        border[3] || o.hidden_edges[3],
-                    ],
+                    bound_only: {
+                        let h = o.hidden_edges;
+                        // An occluder shown by a nearer box on one side only: the other side is the object's.
+                        let located = config.occluded_keeps_free_side && h[0] != h[2];
+                        [
+                            border[0] || (o.occluded && !located) || h[0],
+                            border[1] || h[1],
+                            border[2] || (o.occluded && !located) || h[2],
+                            border[3] || h[3],
+                        ]
+                    },
                     truncated: border.contains(&true),
                 }
             })

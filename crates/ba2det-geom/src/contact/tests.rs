@@ -746,3 +746,45 @@ fn a_car_beside_the_camera_cut_off_while_both_drive_contradicts_a_static_box() {
     let n = checked.boxes_in_world.len();
     assert!(right * 10 >= 8 * n, "{right} of {n} right");
 }
+
+#[test]
+fn an_occluded_car_keeps_the_side_the_nearer_box_does_not_hide() {
+    // A parked car 21 m ahead whose right part a nearer car hides: its 2D boxes are the left third of its
+    // projection, marked occluded (as on jam 906, track 13, whose bottom was hidden too).
+    let r = drive(30, 0.3);
+    let truth = on_road(
+        2.6,
+        21.0,
+        Dimensions::new(1.52, 1.63, 3.9),
+        -std::f64::consts::FRAC_PI_2,
+    );
+    let obs: Vec<ContactObservation> = (0..30)
+        .filter_map(|f| {
+            let p = annotate(&r, f, &truth)?;
+            let bbox = crate::Box2d::new(p.x1, p.y1, p.x1 + 0.35 * p.width(), p.y2);
+            Some(ContactObservation {
+                frame: f,
+                bbox,
+                occluded: true,
+                hidden_edges: [false, false, true, false],
+            })
+        })
+        .collect();
+    let fit = |occluded_keeps_free_side: bool| {
+        let config = ContactConfig {
+            occluded_keeps_free_side,
+            min_points_for_occluded: 0,
+            ..ContactConfig::default()
+        };
+        fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config)
+    };
+    let kept = fit(true).unwrap_or_else(|e| panic!("{e:?}"));
+    assert_eq!(kept.motion, ContactMotion::Static);
+    let b = kept.boxes_in_world[0].1;
+    let iou = bev_iou(&b, &truth);
+    assert!(iou > 0.6, "BEV IoU {iou:.3}: {b:?}");
+    // Both sides bounds only: the box may slide sideways under the sliver.
+    let loose = fit(false).unwrap_or_else(|e| panic!("{e:?}"));
+    let loose_iou = bev_iou(&loose.boxes_in_world[0].1, &truth);
+    assert!(loose_iou < 0.5, "BEV IoU {loose_iou:.3} with both sides loose");
+}
