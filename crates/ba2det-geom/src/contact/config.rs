@@ -113,8 +113,8 @@ pub struct ContactConfig {
     /// switches the agreement test off.
     pub hidden_bottom_min_agreement: f64,
     /// A box (static) or trajectory (moving) is rejected when, in more than this share of the track's frames, it
-    /// lies mostly beside its 2D box as seen from the camera: less than half of the box's horizontal angle range
-    /// is covered by the box's. This scores the frames the trimmed 2D IoU leaves out, boxes cut off by the image
+    /// lies mostly beside its 2D box as seen from the camera: less than half of the 2D box's horizontal angle range
+    /// lies within the 3D box's. This scores the frames the trimmed 2D IoU leaves out, boxes cut off by the image
     /// border and boxes that reach behind the camera: a car that drives beside the ego car is seen whole while
     /// the ego car stands, and cut off while both drive, where a static box left behind is passed. 1 switches
     /// the test off.
