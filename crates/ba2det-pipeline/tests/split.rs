@@ -121,3 +121,53 @@ fn blank_frames_and_a_hard_cut_split_the_sequence_with_typed_reasons() {
     assert!(owner.iter().all(|&o| o <= 1), "{owner:?}");
     assert!(owner[8] == 0 && owner[9] == 0, "grey frames registered");
 }
+
+#[test]
+fn a_cut_before_the_initial_pair_ends_a_segment_where_registration_going_backward_is_lost() {
+    // Two frames of street A, too few for an initial pair, then a hard cut to street B: the reconstruction starts
+    // on B, goes back to the cut, is lost there, and the frames before it form a segment of their own.
+    let (a, size) = frames(1, 0..2).unwrap();
+    let (b, _) = frames(2, 20..32).unwrap();
+    let camera = *SequenceGenerator::new(&SynthConfig::default(), 0)
+        .unwrap()
+        .camera();
+    let mut sequence: Frames = a;
+    sequence.extend(b);
+    let mut sfm = SequentialSfm::new(
+        camera,
+        SfmConfig {
+            pose_mode: PoseMode::Estimate,
+            ..SfmConfig::default()
+        },
+    );
+    for (gray, boxes) in &sequence {
+        sfm.add_frame(GrayImage::new(size.0, size.1, gray).unwrap(), boxes, None)
+            .unwrap();
+    }
+    let SfmOutcome::Reconstructed(result) = sfm.finish() else {
+        panic!("the sequence was skipped as a whole");
+    };
+    let segments = &result.stats.segments;
+    println!("{segments:#?} initial pair {:?}", result.stats.initial_pair);
+    assert_eq!(segments.len(), 2, "{segments:?}");
+    assert_eq!((segments[0].first_frame, segments[0].end_frame), (0, 2));
+    assert!(
+        matches!(segments[0].ended_by, Some(SplitReason::LostTrack(l)) if l.frame == 1),
+        "{segments:?}"
+    );
+    assert_eq!(
+        (segments[1].first_frame, segments[1].end_frame),
+        (2, sequence.len())
+    );
+    assert!(segments[1].main);
+    assert_eq!(result.stats.lost.map(|l| l.frame), Some(1));
+    let registered: Vec<usize> = result
+        .reconstruction
+        .frames
+        .iter()
+        .filter(|f| f.camera_from_world.is_some())
+        .map(|f| f.index)
+        .collect();
+    assert_eq!(registered.first(), Some(&2), "{registered:?}");
+    assert!(registered.len() >= 10, "{registered:?}");
+}

@@ -46,8 +46,9 @@ pub enum SkipReason {
     },
 }
 
-/// Where tracking was lost; frames from `frame` on are left unregistered (in that segment; the sequence is split
-/// there, see [`SplitReason::LostTrack`]).
+/// Where tracking was lost; going forward from the initial pair the frames from `frame` on are left unregistered,
+/// going backward the frames up to and including it (in that segment; the sequence is split there, see
+/// [`SplitReason::LostTrack`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LostTrack {
     /// First frame that could not be registered.
@@ -73,7 +74,8 @@ pub enum SplitReason {
         /// The minimum ([`crate::sfm::SfmConfig::min_tracks`]).
         need: usize,
     },
-    /// Registration failed at `LostTrack::frame` (a hard cut, a jerk): a new reconstruction starts there.
+    /// Registration failed at `LostTrack::frame` (a hard cut, a jerk, too few points left to register an earlier
+    /// frame by): a new reconstruction starts there, or, lost going backward, ends there.
     LostTrack(LostTrack),
 }
 

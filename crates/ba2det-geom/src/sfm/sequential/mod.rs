@@ -218,23 +218,32 @@ impl SequentialSfm {
             .filter(|t| t.pixels.len() >= 2)
             .collect();
         let mut segments = featureless_split(&frames, config.min_tracks);
-        let mut results: Vec<(usize, SfmResult)> = Vec::new();
+        // One slot per segment: its result once solved (`Some(None)`: tried, nothing reconstructed).
+        let mut solved: Vec<Option<Option<SfmResult>>> = vec![None; segments.len()];
         let mut i = 0;
         while i < segments.len() {
+            if solved[i].is_some() {
+                i += 1;
+                continue;
+            }
             let (s, e) = (segments[i].first_frame, segments[i].end_frame);
             if segments[i].skipped.is_none() && e - s < need {
                 segments[i].skipped = Some(SkipReason::TooFewFrames { frames: e - s, need });
             }
             if segments[i].skipped.is_some() {
+                solved[i] = Some(None);
                 i += 1;
                 continue;
             }
             let segment_tracks = clip_tracks(&tracks, s, e);
             match solve_segment(&camera, &config, &frames[s..e], segment_tracks, &mut times) {
-                Err(reason) => segments[i].skipped = Some(shift_skip(reason, s)),
-                Ok((mut result, forward_lost)) => {
+                Err(reason) => {
+                    segments[i].skipped = Some(shift_skip(reason, s));
+                    solved[i] = Some(None);
+                }
+                Ok((mut result, losses)) => {
                     rebase(&mut result, s, n);
-                    if let Some(mut lost) = forward_lost {
+                    if let Some(mut lost) = losses.forward {
                         lost.frame += s;
                         let tail = SegmentReport {
                             first_frame: lost.frame,
@@ -247,6 +256,7 @@ impl SequentialSfm {
                         segments[i].end_frame = lost.frame;
                         segments[i].ended_by = Some(SplitReason::LostTrack(lost));
                         segments.insert(i + 1, tail);
+                        solved.insert(i + 1, None);
                         tracing::info!(
                             "sequence split at frame {}: registration lost ({} PnP inliers of {} matches)",
                             lost.frame,
@@ -255,11 +265,39 @@ impl SequentialSfm {
                         );
                     }
                     segments[i].registered = result.stats.registered;
-                    results.push((i, result));
+                    solved[i] = Some(Some(result));
+                    // Lost going backward: the frames up to the lost one are a segment of their own, solved next.
+                    if let Some(mut lost) = losses.backward {
+                        lost.frame += s;
+                        let head = SegmentReport {
+                            first_frame: s,
+                            end_frame: lost.frame + 1,
+                            registered: 0,
+                            skipped: None,
+                            ended_by: Some(SplitReason::LostTrack(lost)),
+                            main: false,
+                        };
+                        segments[i].first_frame = lost.frame + 1;
+                        segments.insert(i, head);
+                        solved.insert(i, None);
+                        tracing::info!(
+                            "sequence split after frame {}: registration lost going backward ({} PnP inliers of \
+                             {} matches)",
+                            lost.frame,
+                            lost.inliers,
+                            lost.candidates
+                        );
+                        continue;
+                    }
                 }
             }
             i += 1;
         }
+        let mut results: Vec<(usize, SfmResult)> = solved
+            .into_iter()
+            .enumerate()
+            .filter_map(|(i, r)| Some((i, r.flatten()?)))
+            .collect();
         let Some(main_at) =
             (0..results.len()).max_by_key(|&r| (results[r].1.stats.registered, usize::MAX - r))
         else {

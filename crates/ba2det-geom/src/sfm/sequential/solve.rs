@@ -12,17 +12,26 @@ use crate::sfm::tracker::Track;
 use super::FrameInput;
 use super::solver::{Solver, physical_from_reference};
 
+/// Where registration of a segment was lost, in its frame numbers ([`solve_segment`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Losses {
+    /// Going forward from the initial pair: the frames from there on are left unregistered.
+    pub forward: Option<LostTrack>,
+    /// Going backward from it: the frames up to and including it are left unregistered.
+    pub backward: Option<LostTrack>,
+}
+
 /// Reconstructs one segment: `frames` and `tracks` numbered from 0. Returns the result and, in the estimate mode,
-/// where registration was lost going forward (the frames from there on are left unregistered).
+/// where registration was lost going forward and backward from the initial pair.
 pub(super) fn solve_segment(
     camera: &PinholeCamera,
     config: &SfmConfig,
     frames: &[FrameInput],
     tracks: Vec<Track>,
     times: &mut StageTimes,
-) -> Result<(SfmResult, Option<LostTrack>), SkipReason> {
+) -> Result<(SfmResult, Losses), SkipReason> {
     let camera = *camera;
-    let mut forward_lost = None;
+    let mut losses = Losses::default();
     let n = frames.len();
     let mut solver = Solver::new(&camera, config, frames, tracks);
     let mut stats = SfmStats {
@@ -90,9 +99,14 @@ pub(super) fn solve_segment(
                 match solver.register(f, Some(from)) {
                     Err(lost) => {
                         // Frames after a lost one (in the same direction) cannot be predicted: stop there.
-                        stats.lost = Some(lost);
+                        stats.lost.get_or_insert(lost);
                         if f > b {
-                            forward_lost = Some(lost);
+                            losses.forward = Some(lost);
+                            break;
+                        }
+                        if f < a {
+                            // Backward, the last direction taken: the frames before it are lost too.
+                            losses.backward = Some(lost);
                             break;
                         }
                         continue;
@@ -145,6 +159,6 @@ pub(super) fn solve_segment(
             stats,
             other_segments: Vec::new(),
         },
-        forward_lost,
+        losses,
     ))
 }
