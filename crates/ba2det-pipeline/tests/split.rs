@@ -124,15 +124,18 @@ fn blank_frames_and_a_hard_cut_split_the_sequence_with_typed_reasons() {
 
 #[test]
 fn a_cut_before_the_initial_pair_ends_a_segment_where_registration_going_backward_is_lost() {
-    // Two frames of street A, too few for an initial pair, then a hard cut to street B: the reconstruction starts
-    // on B, goes back to the cut, is lost there, and the frames before it form a segment of their own.
+    // Two frames of street A, too few for an initial pair, a hard cut to street B, and another to street C: the
+    // reconstruction starts on B, is lost going forward at C (which gets a segment of its own), goes back to the
+    // first cut, is lost there, and the frames before it form a segment of their own.
     let (a, size) = frames(1, 0..2).unwrap();
     let (b, _) = frames(2, 20..32).unwrap();
+    let (c, _) = frames(3, 10..18).unwrap();
     let camera = *SequenceGenerator::new(&SynthConfig::default(), 0)
         .unwrap()
         .camera();
     let mut sequence: Frames = a;
     sequence.extend(b);
+    sequence.extend(c);
     let mut sfm = SequentialSfm::new(
         camera,
         SfmConfig {
@@ -149,18 +152,20 @@ fn a_cut_before_the_initial_pair_ends_a_segment_where_registration_going_backwar
     };
     let segments = &result.stats.segments;
     println!("{segments:#?} initial pair {:?}", result.stats.initial_pair);
-    assert_eq!(segments.len(), 2, "{segments:?}");
+    assert_eq!(segments.len(), 3, "{segments:?}");
     assert_eq!((segments[0].first_frame, segments[0].end_frame), (0, 2));
     assert!(
         matches!(segments[0].ended_by, Some(SplitReason::LostTrack(l)) if l.frame == 1),
         "{segments:?}"
     );
-    assert_eq!(
-        (segments[1].first_frame, segments[1].end_frame),
-        (2, sequence.len())
+    assert_eq!((segments[1].first_frame, segments[1].end_frame), (2, 14));
+    assert!(
+        matches!(segments[1].ended_by, Some(SplitReason::LostTrack(l)) if (14..=15).contains(&l.frame)),
+        "{segments:?}"
     );
+    assert_eq!(segments[2].end_frame, sequence.len());
     assert!(segments[1].main);
-    assert_eq!(result.stats.lost.map(|l| l.frame), Some(1));
+    assert_eq!(result.stats.lost.map(|l| l.frame), Some(14));
     let registered: Vec<usize> = result
         .reconstruction
         .frames

@@ -94,18 +94,19 @@ pub(super) fn solve_segment(
             let start = Instant::now();
             let order: Vec<usize> = (a + 1..b).chain(b + 1..n).chain((0..a).rev()).collect();
             for f in order {
+                // Frames after a lost one (in the same direction) cannot be predicted: forward, the rest are
+                // skipped and registration goes on backward from `a`; backward, it stops.
+                if f > b && losses.forward.is_some() {
+                    continue;
+                }
                 // The neighbour on the side registration comes from: the frame before, or after before `a`.
                 let from = if f > a { f - 1 } else { f + 1 };
                 match solver.register(f, Some(from)) {
                     Err(lost) => {
-                        // Frames after a lost one (in the same direction) cannot be predicted: stop there.
                         stats.lost.get_or_insert(lost);
                         if f > b {
                             losses.forward = Some(lost);
-                            break;
-                        }
-                        if f < a {
-                            // Backward, the last direction taken: the frames before it are lost too.
+                        } else if f < a {
                             losses.backward = Some(lost);
                             break;
                         }
