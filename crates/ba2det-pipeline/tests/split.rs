@@ -2,7 +2,9 @@
 //! segments, each typed with why it ends, and the driver writes every segment without panicking.
 
 use ba2det_data::synth::{SequenceGenerator, SynthConfig, SynthError};
-use ba2det_geom::sfm::{GrayImage, PoseMode, SequentialSfm, SfmConfig, SfmOutcome, SkipReason, SplitReason};
+use ba2det_geom::sfm::{
+    GrayImage, PoseMode, SequentialSfm, SfmConfig, SfmOutcome, SfmResult, SkipReason, SplitReason,
+};
 use image::DynamicImage;
 
 /// Grayscale frames and their 2D boxes.
@@ -27,13 +29,44 @@ fn frames(seed: u64, range: std::ops::Range<usize>) -> Result<(Frames, (u32, u32
     Ok((out, (camera.width, camera.height)))
 }
 
+/// The estimate-mode reconstruction of `sequence` (frames of `size`, the synthetic camera); panics when it is
+/// skipped as a whole.
+fn reconstruct(sequence: &Frames, size: (u32, u32)) -> Box<SfmResult> {
+    let camera = *SequenceGenerator::new(&SynthConfig::default(), 0)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .camera();
+    let mut sfm = SequentialSfm::new(
+        camera,
+        SfmConfig {
+            pose_mode: PoseMode::Estimate,
+            ..SfmConfig::default()
+        },
+    );
+    for (gray, boxes) in sequence {
+        let image = GrayImage::new(size.0, size.1, gray).unwrap_or_else(|e| panic!("{e}"));
+        sfm.add_frame(image, boxes, None)
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    let SfmOutcome::Reconstructed(result) = sfm.finish() else {
+        panic!("the sequence was skipped as a whole");
+    };
+    result
+}
+
+/// The frames `r` registers, in order.
+fn registered_frames(r: &SfmResult) -> Vec<usize> {
+    r.reconstruction
+        .frames
+        .iter()
+        .filter(|f| f.camera_from_world.is_some())
+        .map(|f| f.index)
+        .collect()
+}
+
 #[test]
 fn blank_frames_and_a_hard_cut_split_the_sequence_with_typed_reasons() {
     let (a, size) = frames(1, 0..8).unwrap();
     let (b, _) = frames(2, 20..28).unwrap();
-    let camera = *SequenceGenerator::new(&SynthConfig::default(), 0)
-        .unwrap()
-        .camera();
     let grey = vec![128u8; (size.0 * size.1) as usize];
     // Frames 0–7 street A, 8–9 grey, 10–17 street A later on, then a hard cut: 18–25 street B.
     let (a_later, _) = frames(1, 30..38).unwrap();
@@ -42,20 +75,7 @@ fn blank_frames_and_a_hard_cut_split_the_sequence_with_typed_reasons() {
     sequence.push((grey, Vec::new()));
     sequence.extend(a_later);
     sequence.extend(b);
-    let mut sfm = SequentialSfm::new(
-        camera,
-        SfmConfig {
-            pose_mode: PoseMode::Estimate,
-            ..SfmConfig::default()
-        },
-    );
-    for (gray, boxes) in &sequence {
-        sfm.add_frame(GrayImage::new(size.0, size.1, gray).unwrap(), boxes, None)
-            .unwrap();
-    }
-    let SfmOutcome::Reconstructed(result) = sfm.finish() else {
-        panic!("the split sequence was skipped as a whole");
-    };
+    let result = reconstruct(&sequence, size);
     let segments = &result.stats.segments;
     println!("{segments:#?}");
     assert_eq!(segments.first().map(|s| s.first_frame), Some(0));
@@ -101,13 +121,7 @@ fn blank_frames_and_a_hard_cut_split_the_sequence_with_typed_reasons() {
     let mut owner = vec![0usize; sequence.len()];
     for r in all {
         assert_eq!(r.reconstruction.frames.len(), sequence.len());
-        let registered: Vec<usize> = r
-            .reconstruction
-            .frames
-            .iter()
-            .filter(|f| f.camera_from_world.is_some())
-            .map(|f| f.index)
-            .collect();
+        let registered = registered_frames(r);
         for &f in &registered {
             owner[f] += 1;
         }
@@ -130,26 +144,10 @@ fn a_cut_before_the_initial_pair_ends_a_segment_where_registration_going_backwar
     let (a, size) = frames(1, 0..2).unwrap();
     let (b, _) = frames(2, 20..32).unwrap();
     let (c, _) = frames(3, 10..18).unwrap();
-    let camera = *SequenceGenerator::new(&SynthConfig::default(), 0)
-        .unwrap()
-        .camera();
     let mut sequence: Frames = a;
     sequence.extend(b);
     sequence.extend(c);
-    let mut sfm = SequentialSfm::new(
-        camera,
-        SfmConfig {
-            pose_mode: PoseMode::Estimate,
-            ..SfmConfig::default()
-        },
-    );
-    for (gray, boxes) in &sequence {
-        sfm.add_frame(GrayImage::new(size.0, size.1, gray).unwrap(), boxes, None)
-            .unwrap();
-    }
-    let SfmOutcome::Reconstructed(result) = sfm.finish() else {
-        panic!("the sequence was skipped as a whole");
-    };
+    let result = reconstruct(&sequence, size);
     let segments = &result.stats.segments;
     println!("{segments:#?} initial pair {:?}", result.stats.initial_pair);
     assert_eq!(segments.len(), 3, "{segments:?}");
@@ -166,13 +164,7 @@ fn a_cut_before_the_initial_pair_ends_a_segment_where_registration_going_backwar
     assert_eq!(segments[2].end_frame, sequence.len());
     assert!(segments[1].main);
     assert_eq!(result.stats.lost.map(|l| l.frame), Some(14));
-    let registered: Vec<usize> = result
-        .reconstruction
-        .frames
-        .iter()
-        .filter(|f| f.camera_from_world.is_some())
-        .map(|f| f.index)
-        .collect();
+    let registered = registered_frames(&result);
     assert_eq!(registered.first(), Some(&2), "{registered:?}");
     assert!(registered.len() >= 10, "{registered:?}");
 }
