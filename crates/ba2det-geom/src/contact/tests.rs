@@ -12,6 +12,23 @@ fn car_prior() -> ClassPrior {
     *BoxFitConfig::default().prior("Car").unwrap()
 }
 
+/// [`fit_track`] for a car with the default 2D-agreement settings.
+fn fit_car(
+    r: &Reconstruction,
+    observations: &[ContactObservation],
+    points: &[Point3<f64>],
+    config: &ContactConfig,
+) -> Result<ContactFit, ContactRejection> {
+    fit_track(
+        r,
+        observations,
+        points,
+        &car_prior(),
+        &AgreementConfig::default(),
+        config,
+    )
+}
+
 /// A camera 1.65 m above a flat road (y = 1.65, y down), driving along +z at `speed` m/frame with a slight yaw
 /// drift, `frames` frames.
 fn drive(frames: usize, speed: f64) -> Reconstruction {
@@ -103,8 +120,7 @@ fn a_parked_car_is_placed_from_its_2d_boxes_and_the_road_alone() {
         let boxes: Vec<(usize, Box3d)> = (0..30).map(|f| (f, truth)).collect();
         let obs = observations(&r, &boxes);
         assert!(obs.len() >= 5, "{} boxes", obs.len());
-        let fit = fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), config)
-            .unwrap_or_else(|e| panic!("car at ({x}, {z}): {e:?}"));
+        let fit = fit_car(&r, &obs, &[], config).unwrap_or_else(|e| panic!("car at ({x}, {z}): {e:?}"));
         assert_eq!(fit.motion, ContactMotion::Static);
         assert!(fit.yaw_modulo_pi);
         let b = fit.boxes_in_world[0].1;
@@ -137,7 +153,7 @@ fn a_box_across_the_road_is_turned_along_it_only_within_the_agreement_tolerance(
             reject_at_footprint_bound: false,
             ..ContactConfig::default()
         };
-        fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config).unwrap()
+        fit_car(&r, &obs, &[], &config).unwrap()
     };
     let default = ContactConfig::default().along_road_tolerance;
     let (kept, turned) = (fit_with(default), fit_with(1.0));
@@ -173,16 +189,7 @@ fn a_moving_car_gets_a_smooth_metric_trajectory_and_its_heading_from_motion() {
         })
         .collect();
     let obs = observations(&r, &truth);
-    let fit_default = |obs: &[ContactObservation]| {
-        fit_track(
-            &r,
-            obs,
-            &[],
-            &car_prior(),
-            &AgreementConfig::default(),
-            &ContactConfig::default(),
-        )
-    };
+    let fit_default = |obs: &[ContactObservation]| fit_car(&r, obs, &[], &ContactConfig::default());
     let fit = fit_default(&obs).unwrap_or_else(|e| panic!("{e:?}"));
     assert_eq!(fit.motion, ContactMotion::Moving);
     assert!(!fit.yaw_modulo_pi, "travelled {:.1} m", fit.travel_m);
@@ -247,14 +254,7 @@ fn a_parked_car_without_a_visible_ground_contact_needs_the_higher_agreement() {
             hidden_bottom_min_agreement,
             ..ContactConfig::default()
         };
-        fit_track(
-            &r,
-            &obs,
-            &points,
-            &car_prior(),
-            &AgreementConfig::default(),
-            &config,
-        )
+        fit_car(&r, &obs, &points, &config)
     };
     let kept = fit(ContactConfig::default().hidden_bottom_min_agreement).unwrap_or_else(|e| panic!("{e:?}"));
     assert_eq!(kept.motion, ContactMotion::Static);
@@ -346,32 +346,18 @@ fn a_track_that_fits_neither_model_is_rejected_and_a_video_without_road_gives_no
         moving_min_agreement: 0.8,
         ..ContactConfig::default()
     };
-    match fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config) {
+    match fit_car(&r, &obs, &[], &config) {
         Err(ContactRejection::Disagrees { .. } | ContactRejection::Implausible) => {}
         other => panic!("expected a rejection, got {other:?}"),
     }
     let mut no_road = r.clone();
     no_road.ground_plane = None;
     assert_eq!(
-        fit_track(
-            &no_road,
-            &obs,
-            &[],
-            &car_prior(),
-            &AgreementConfig::default(),
-            &config
-        ),
+        fit_car(&no_road, &obs, &[], &config),
         Err(ContactRejection::NoGroundPlane)
     );
     assert_eq!(
-        fit_track(
-            &r,
-            &obs[..2],
-            &[],
-            &car_prior(),
-            &AgreementConfig::default(),
-            &config
-        ),
+        fit_car(&r, &obs[..2], &[], &config),
         Err(ContactRejection::TooFewBoxes)
     );
 }
@@ -425,16 +411,8 @@ fn a_car_queued_ahead_that_moves_with_the_camera_gets_no_static_box() {
     let parked: Vec<(usize, Box3d)> = (0..80)
         .map(|f| (f, on_road(4.0, 24.0, dims, std::f64::consts::FRAC_PI_2)))
         .collect();
-    let fit = |boxes: &[(usize, Box3d)], config: &ContactConfig| {
-        fit_track(
-            &r,
-            &observations(&r, boxes),
-            &[],
-            &car_prior(),
-            &AgreementConfig::default(),
-            config,
-        )
-    };
+    let fit =
+        |boxes: &[(usize, Box3d)], config: &ContactConfig| fit_car(&r, &observations(&r, boxes), &[], config);
     let default = ContactConfig::default();
     let ungated = ContactConfig {
         static_max_contact_drift: 0.0,
@@ -487,16 +465,7 @@ fn a_neighbours_points_drag_a_huber_box_to_the_size_bounds_and_the_gate_rejects_
             Point3::new(3.0 + 1.5 * t, 1.0, 22.0 + 2.1 + 1.5)
         }
     }));
-    let fit = |config: &ContactConfig| {
-        fit_track(
-            &r,
-            &obs,
-            &points,
-            &car_prior(),
-            &AgreementConfig::default(),
-            config,
-        )
-    };
+    let fit = |config: &ContactConfig| fit_car(&r, &obs, &points, config);
     let huber = ContactConfig {
         point_loss: PointLoss::Huber,
         reject_at_footprint_bound: false,
@@ -724,8 +693,7 @@ fn a_car_beside_the_camera_cut_off_while_both_drive_contradicts_a_static_box() {
         "{} boxes, {cut} cut off",
         seen.len()
     );
-    let fit =
-        |config: &ContactConfig| fit_track(&r, &seen, &[], &car_prior(), &AgreementConfig::default(), config);
+    let fit = |config: &ContactConfig| fit_car(&r, &seen, &[], config);
     // Without the test the boxes cut off are not scored: the stand explains the rest, and one box stays behind
     // where the car stood while the camera passes it.
     let unchecked = fit(&ContactConfig {
@@ -776,7 +744,7 @@ fn an_occluded_car_keeps_the_side_the_nearer_box_does_not_hide() {
             min_points_for_occluded: 0,
             ..ContactConfig::default()
         };
-        fit_track(&r, &obs, &[], &car_prior(), &AgreementConfig::default(), &config)
+        fit_car(&r, &obs, &[], &config)
     };
     let kept = fit(true).unwrap_or_else(|e| panic!("{e:?}"));
     assert_eq!(kept.motion, ContactMotion::Static);
